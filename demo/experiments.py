@@ -132,10 +132,11 @@ EXP4 = {
 }
 
 #: Sections of the demo, in the order they run (see docs/demo.md, "Order").
-SECTIONS = ("exp4", "exp1", "exp3", "video", "sweep", "exp2")
+SECTIONS = ("exp4", "exp1", "exp3", "video", "sweep", "shade", "exp2")
 #: Which built-in room each section needs.
 SECTION_ROOMS = {"exp4": "smart-space", "exp1": "conference-60", "exp3": "conference-60",
-                 "video": "conference-60", "sweep": "conference-60", "exp2": "conference-16"}
+                 "video": "conference-60", "sweep": "conference-60", "shade": "conference-60",
+                 "exp2": "conference-16"}
 SECTION_TITLES = {
     "exp1": "Experiment 1: conference room, 60 panels",
     "exp2": "Experiment 2: conference room, 16 troffers",
@@ -143,6 +144,7 @@ SECTION_TITLES = {
     "exp4": "Experiment 4: smart-space testbed, calibration",
     "video": "Day-long video (fixed camera)",
     "sweep": "Weight sweep: energy vs non-uniformity vs setpoint error",
+    "shade": "Daylight what-if: Exp-1e behind a neutral screen shade",
 }
 #: The experiment the video shows (the paper's recommended design, Exp-1e with aUb = 0.001).
 VIDEO_EXPERIMENT = "exp1e-0.001"

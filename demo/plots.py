@@ -191,3 +191,21 @@ def plot_pareto(obj: dict[str, np.ndarray], path: Path) -> None:
     ax.set_ylabel("neighbour brightness spread sigma_b")
     ax.legend(fontsize=7, loc="lower left")
     _save(fig, path)
+
+
+def plot_shade(obj: dict[str, np.ndarray], n_ub: int, paper: list[float], path: Path) -> None:
+    """Exp-1e energy vs aUb for each screen transmittance: controller (solid), optimum (dashed)."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    ub = obj["weights"][:n_ub, 1]
+    for k, tau in enumerate(obj["taus"]):
+        line, = ax.plot(ub, obj["energy_pct"][k, :n_ub], "o-", label=f"tau = {tau:g} (controller)")
+        ax.plot(ub, obj["energy_opt_pct"][k, :n_ub], "--", color=line.get_color(), lw=1,
+                label=f"tau = {tau:g} (converged optimum)")
+    if paper:
+        ax.plot(ub, paper, "s:", color="black", label="paper, Table 2")
+    ax.set_xscale("log")
+    ax.set_xlabel("aUb (aUc = 1, aE = 0)")
+    ax.set_ylabel("energy, 08:00-20:00 (% of Exp-1a)")
+    ax.legend(fontsize=6, ncol=2)
+    _save(fig, path)

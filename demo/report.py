@@ -22,6 +22,7 @@ import numpy as np
 from ..controller.bundle import atomic_write_text
 from . import experiments as X
 from . import metrics, plots
+from .shade import SHADE_A_UB, load_shade, shade_objectives
 from .state import load_state
 from .sweep import load_sweep, sweep_objectives
 
@@ -121,6 +122,34 @@ def exp1_findings(runs: dict[str, metrics.Run]) -> list[tuple[str, bool]]:
     return f
 
 
+def shade_findings(obj: dict[str, np.ndarray], n_ub: int) -> list[tuple[str, bool]]:
+    """Findings of the screen what-if: lag or cost function, and where energy rises with aUb."""
+    f: list[tuple[str, bool]] = []
+    # the controller's trend with aUb against the optimum's, at the same steps
+    ctrl = obj["energy_at_opt_steps_pct"][:, :n_ub]
+    opt = obj["energy_opt_pct"][:, :n_ub]
+    d_ctrl, d_opt = ctrl[:, -1] - ctrl[:, 0], opt[:, -1] - opt[:, 0]
+    same = bool(np.all((np.sign(d_ctrl) == np.sign(d_opt)) | (np.maximum(abs(d_ctrl), abs(d_opt)) < 0.5)))
+    gap = ctrl - opt
+    f.append(("From aUb = 0.001 to 1 the converged optimum of J changes energy by "
+              + ", ".join(f"{x:+.1f}" for x in d_opt) + " points (tau = "
+              + ", ".join(f"{t:g}" for t in obj["taus"]) + ") and the paper's law (30 iterations per "
+              "step) by " + ", ".join(f"{x:+.1f}" for x in d_ctrl) + "; the law sits "
+              f"{gap.min():.1f} to {gap.max():.1f} points above the optimum at every aUb. The trend "
+              "is the cost function's in this room, not controller lag.", same))
+    for k, tau in enumerate(obj["taus"]):
+        en = obj["energy_pct"][k, :n_ub]
+        opt = obj["energy_opt_pct"][k, :n_ub]
+        sp = obj["brightness_spread"][k, :n_ub]
+        rises = bool(en[-1] > en[0] + 0.5 and np.all(np.diff(en) > -0.5))
+        f.append((f"tau = {tau:g} (daylight {obj['daylight_share'][k]:.0f} % of the setpoint reading): "
+                  "as aUb rises the brightness spread falls (" + " > ".join(f"{x:.3f}" for x in sp)
+                  + ") and energy " + ("rises" if rises else "does not rise") + " ("
+                  + " -> ".join(f"{x:.1f}" for x in en) + " % of Exp-1a; optimum "
+                  + " -> ".join(f"{x:.1f}" for x in opt) + "); paper: 79 -> 85 %.", rises))
+    return f
+
+
 def exp3_findings(runs: dict[str, metrics.Run]) -> list[tuple[str, bool]]:
     f = []
     if "exp3" in runs and "exp1e-0.001" in runs:
@@ -146,8 +175,8 @@ def exp2_findings(runs: dict[str, metrics.Run]) -> list[tuple[str, bool]]:
         if "exp2-base" in runs:
             pa = metrics.pct_of(runs["exp2a"], runs["exp2-base"], W)
             pb = metrics.pct_of(runs["exp2b"], runs["exp2-base"], W)
-            f.append((f"... at an energy cost: {pa:.0f} % -> {pb:.0f} % of the no-daylight baseline "
-                      "(paper 50 % -> 55 %).", pb >= pa - 0.5))
+            f.append((f"... at an energy cost (paper 50 % -> 55 % of the no-daylight baseline): ours "
+                      f"{pa:.1f} % -> {pb:.1f} %.", pb > pa))
     return f
 
 
@@ -336,6 +365,10 @@ class Page:
         elif name == "exp1":
             sent = " ".join(x for x in (sent, self.full_sentence(show_rows),
                                         self.energy_weight_sentence()) if x)
+            if "shade" in X.SECTIONS:
+                sent += (" The section \"" + X.SECTION_TITLES["shade"] + "\" below re-runs Exp-1e "
+                         "and Exp-1f with the daylight scaled by a screen shade, and checks whether "
+                         "the energy trend with aUb is the controller's lag or the cost function's.")
         if sent:
             h.append(f"<p><b>Ours against the paper:</b> {esc(sent)}</p>")
         if extra_text:
@@ -493,6 +526,49 @@ class Page:
         self.summary.append(("sweep", st, f"{len(par)} of {meta['n_settings']} settings on the front"))
         return "\n".join(h)
 
+    def sec_shade(self) -> str:
+        d = self.out / "runs" / "shade"
+        got = load_shade(d)
+        st, msg = self.section_status("shade", got is not None)
+        h = [f"<h2 id='shade'>{esc(X.SECTION_TITLES['shade'])}</h2>", status_badge(st, msg)]
+        if got is None:
+            self.summary.append(("shade", st, ""))
+            return "\n".join(h)
+        npz, meta = got
+        obj = shade_objectives(npz, W)
+        n_ub = len(SHADE_A_UB)
+        paper = [X.BY_KEY[f"exp1e-{ub:g}"].paper.get("pct_baseline") for ub in SHADE_A_UB]
+        paper_f = X.BY_KEY["exp1f"].paper.get("pct_baseline")
+        src = self.plot("shade_energy.png", [d / "shade.npz", d / "meta.json"],
+                        lambda p: plots.plot_shade(obj, n_ub, [float(x) for x in paper], p))
+        h.append(f"<p class='note'>Room <b>{esc(meta.get('room', ''))}</b>: {esc(meta.get('bundle_note', ''))}. "
+                 "A neutral screen of transmittance tau in front of the glazing scales every daylight "
+                 "basis by tau exactly (light transport is linear), so this needs no re-bake. Each row "
+                 "runs the Exp-1e aUb series and Exp-1f with the paper's law (30 iterations per step); "
+                 "in brackets, the converged optimum of J at every third working-hours step (no "
+                 f"controller lag). {meta['seconds']:.1f} s in all.</p>")
+        h.append(f"<img src='{src}' alt='energy vs aUb per screen'>")
+        head = ("<tr><th>tau</th><th>daylight, % of setpoint reading</th>"
+                + "".join(f"<th>Exp-1e aUb={ub:g}</th>" for ub in SHADE_A_UB)
+                + "<th>Exp-1f</th><th>brightness spread aUb=0.001 &rarr; 1</th></tr>")
+        rows = []
+        for k, tau in enumerate(obj["taus"]):
+            cells = "".join(f"<td>{obj['energy_pct'][k, s]:.1f} ({obj['energy_opt_pct'][k, s]:.1f})</td>"
+                            for s in range(n_ub + 1))
+            rows.append(f"<tr><td>{tau:g}</td><td>{obj['daylight_share'][k]:.0f}</td>{cells}"
+                        f"<td>{obj['brightness_spread'][k, 0]:.3f} &rarr; "
+                        f"{obj['brightness_spread'][k, n_ub - 1]:.3f}</td></tr>")
+        rows.append("<tr><td>paper</td><td>&ndash;</td>" + "".join(f"<td>{fmt(p)}</td>" for p in paper)
+                    + f"<td>{fmt(paper_f)}</td><td>&ndash;</td></tr>")
+        h.append(f"<table>{head}{''.join(rows)}</table><p class='note'>Energy: % of Exp-1a's inputs "
+                 f"(the setpoint u_sp held constant), mean over {W[0]}-{W[1]}; computed from "
+                 "shade.npz. Why uniformity can move energy either way: docs/demo.md, "
+                 "\"Uniformity and energy\".</p>")
+        h.append(self.findings_html(shade_findings(obj, n_ub)))
+        self.summary.append(("shade", st, "Exp-1e(aUb=0.001): " + ", ".join(
+            f"tau {t:g} {obj['energy_pct'][k, 0]:.0f} %" for k, t in enumerate(obj["taus"]))))
+        return "\n".join(h)
+
     def header(self) -> str:
         s = self.state
         parts = s.get("parts") or {}
@@ -543,6 +619,8 @@ def build_report(out: str | Path) -> Path:
             body.append(pg.sec_video())
         elif sec == "sweep":
             body.append(pg.sec_sweep())
+        elif sec == "shade":
+            body.append(pg.sec_shade())
     text = pg.header() + "\n".join(body) + "\n</body></html>\n"
     path = pg.rep / "index.html"
     atomic_write_text(path, text)

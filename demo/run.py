@@ -4,7 +4,8 @@ Order (chosen so that something real is on the page within minutes, see docs/dem
 
 1. write ``out/report/index.html`` at once, every section "pending" (or "not built yet");
 2. smart-space (12 fixtures, no windows: the quickest bake) -> Experiment 4;
-3. conference-60 (the big bake) -> Experiment 1, Experiment 3, the video, the weight sweep;
+3. conference-60 (the big bake) -> Experiment 1, Experiment 3, the video, the weight sweep,
+   the daylight what-if (screen shades);
 4. conference-16 -> Experiment 2.
 
 Bundles live in ``out/bundles/<room>`` and are reused by the farm's content-hash cache on the
@@ -24,7 +25,7 @@ from typing import Any, Callable
 
 from ..controller.bundle import Bundle
 from . import experiments as X
-from . import metrics, pipeline, report, runs, sweep, video
+from . import metrics, pipeline, report, runs, shade, sweep, video
 from .state import State
 
 QUALITIES = ("draft", "preview", "final")
@@ -162,6 +163,11 @@ class Demo:
                         progress=self.say)
         return f"{len(sweep.sweep_grid(self.quality))} settings"
 
+    def sec_shade(self) -> str:
+        b, src, note = self.bundle("conference-60")
+        shade.run_shade(b, self.runs_dir / "shade", source=src, note=note, progress=self.say)
+        return f"{len(shade.SHADE_TAUS)} screens x {len(shade.shade_weights())} settings"
+
 
 def run_demo(out: str | Path = "out", quality: str = "draft", only: Any = None,
              workers: int | None = None, bundles: dict[str, Any] | None = None,
@@ -169,7 +175,7 @@ def run_demo(out: str | Path = "out", quality: str = "draft", only: Any = None,
              video_frames: int | None = None) -> DemoResult:
     """Run the demo; ``bundles`` maps room name -> Bundle or bundle dir to skip baking it.
 
-    ``only`` is a comma list or sequence of ``exp1,exp2,exp3,exp4,sweep,video``;
+    ``only`` is a comma list or sequence of ``exp1,exp2,exp3,exp4,sweep,shade,video``;
     ``video_frames`` caps the number of video frames (tests).
     """
     if quality not in QUALITIES:

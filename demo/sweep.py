@@ -28,10 +28,13 @@ from ..controller.bundle import Bundle
 from . import experiments as X
 from . import metrics, pipeline
 
-GRID_BY_QUALITY = {  # (alpha_Ub values, alpha_E values): --quality trades time for density
-    "draft": (X.SWEEP_A_UB[::2] + (1.0,), X.SWEEP_A_E[::2]),
+GRID_BY_QUALITY = {  # (alpha_Ub values, alpha_E values) per --quality
+    # one vectorised batch runs 40 settings over a day in about a second on 2 cores, so even
+    # draft gets the whole grid; final adds the in-between decades for a denser front
+    "draft": (X.SWEEP_A_UB, X.SWEEP_A_E),
     "preview": (X.SWEEP_A_UB, X.SWEEP_A_E),
-    "final": (X.SWEEP_A_UB, X.SWEEP_A_E),
+    "final": (tuple(sorted(set(X.SWEEP_A_UB) | {0.0003, 0.002, 0.005, 0.02, 0.05, 0.2, 0.5})),
+              tuple(sorted(set(X.SWEEP_A_E) | {0.003, 0.02, 0.05, 0.2}))),
 }
 
 

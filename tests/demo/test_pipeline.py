@@ -36,7 +36,7 @@ def test_report_exists_from_the_start_and_at_the_end(demo_out):
     idx = out / "report" / "index.html"
     assert idx.exists() and res.report == idx
     text = idx.read_text()
-    for sec in ("exp1", "exp2", "exp3", "exp4", "video", "sweep"):
+    for sec in ("exp1", "exp2", "exp3", "exp4", "video", "sweep", "shade"):
         assert f"id='{sec}'" in text
     assert any("report" in s and "index.html" in s for s in lines)
 
@@ -59,10 +59,11 @@ def test_runs_saved_with_traces(demo_out):
         for f in ("trace.npz", "summary.json", "demo.npz", "meta.json"):
             assert (d / f).exists(), f"{key}/{f}"
     assert (out / "runs" / "sweep" / "sweep.npz").exists()
+    assert (out / "runs" / "shade" / "shade.npz").exists()
     assert (out / "runs" / "video" / "day.gif").exists()
     frames = sorted((out / "runs" / "video" / "frames").glob("frame_*.png"))
     assert len(frames) == 10
-    for s in ("exp1", "exp2", "exp3", "exp4", "video", "sweep"):
+    for s in ("exp1", "exp2", "exp3", "exp4", "video", "sweep", "shade"):
         assert res.sections[s]["status"] == "done", (s, res.sections[s])
 
 
@@ -121,6 +122,7 @@ def test_sweep_objectives_from_saved_arrays(demo_out, toy_bundles):
     energy = 100 * P[:, m].mean(axis=1) / P_sp
     text = (out / "report" / "index.html").read_text()
     sweep_html = text[text.index("id='sweep'"):]
+    sweep_html = sweep_html[:sweep_html.index("<h2")] if "<h2" in sweep_html else sweep_html
     rows = re.findall(r"<tr><td>([^<]*)</td><td>([^<]*)</td><td>([^<]*)</td>", sweep_html)
     assert rows, "the Pareto table lists at least one setting"
     for aub, ae, e in rows:
@@ -214,3 +216,52 @@ def test_missing_part_is_reported_not_built_yet(tmp_path, monkeypatch, toy_bundl
     text = res.report.read_text()
     assert "not built yet" in text and "controller.simulate" in text
     assert any("not built yet" in s for s in lines)
+
+
+def test_shade_table_recomputed_and_optimum_checked(demo_out, toy_bundles):
+    """The screen what-if: every table cell from shade.npz; u_opt is the optimum (L-BFGS-B)."""
+    from scipy.optimize import minimize
+
+    out, *_ = demo_out
+    b = load_bundle(toy_bundles["conference-60"])
+    with np.load(out / "runs" / "shade" / "shade.npz", allow_pickle=False) as z:
+        z = {k: np.array(z[k]) for k in z.files}
+    taus, W, u, u_opt, steps = z["taus"], z["weights"], z["u"].astype(float), z["u_opt"], z["opt_steps"]
+    assert taus[0] == 1.0 and np.all(np.diff(taus) < 0)
+    h = _hours(b.times)
+    m = (h >= 8) & (h < 20)
+    assert np.all(m[steps])
+    pw = b.power_w.ravel()
+    P_sp = np.tile([0.48, 0.5, 0.52], b.n_fixtures) @ pw
+    energy = 100 * (u @ pw)[..., m].mean(axis=-1) / P_sp
+    energy_opt = 100 * (u_opt @ pw).mean(axis=-1) / P_sp
+    text = (out / "report" / "index.html").read_text()
+    html = text[text.index("id='shade'"):]
+    html = html[:html.index("<h2")] if "<h2" in html else html
+    rows = re.findall(r"<tr><td>([0-9.]+)</td><td>([0-9]+)</td>((?:<td>[^<]*</td>)+)</tr>", html)
+    assert len(rows) == len(taus)
+    y_des = b.C @ np.tile([0.48, 0.5, 0.52], b.n_fixtures)
+    for k, (tau, share, cells) in enumerate(rows):
+        assert float(tau) == taus[k]
+        d_share = 100 * (taus[k] * b.D[m]).sum(axis=1).mean() / y_des.sum()
+        assert share == f"{d_share:.0f}"
+        vals = re.findall(r"<td>([0-9.]+) \(([0-9.]+)\)</td>", cells)
+        assert len(vals) == len(W)
+        for s, (e, eo) in enumerate(vals):
+            assert e == f"{energy[k, s]:.1f}" and eo == f"{energy_opt[k, s]:.1f}"
+    # the stored optimum is the minimiser of J (checked with an independent solver)
+    from lightloop.controller.core import Weights, cost_terms, energy_weights
+    e_w = energy_weights(b.power_w, b.n_fixtures)
+    k, s, p = len(taus) - 1, len(W) - 1, len(steps) // 2
+    d = taus[k] * b.D[steps[p]]
+    w = Weights(*W[s])
+
+    def J(x):
+        t = cost_terms(x, b.C @ x + d, y_des, b.adjacency_index, e_w)
+        return t["muQ"] + w.alpha_Uc * t["muUc"] + w.alpha_Ub * t["muUb"] + w.alpha_E * t["muE"]
+
+    ref = minimize(J, np.full(3 * b.n_fixtures, 0.5), method="L-BFGS-B",
+                   bounds=[(0, 1)] * (3 * b.n_fixtures), options={"ftol": 1e-15, "gtol": 1e-12,
+                                                                  "maxiter": 20000})
+    assert J(u_opt[k, s, p]) <= ref.fun + 1e-7 * max(1.0, abs(ref.fun))
+    assert np.max(np.abs(u_opt[k, s, p] - ref.x)) < 1e-3

@@ -1,0 +1,138 @@
+"""Daylight what-if: Experiment 1e behind a neutral screen shade, and its converged optimum.
+
+Why this section exists. In our physically lit conference-60 the east windows let in several
+times the setpoint reading during the morning, so the Exp-1e controller switches most lights
+off and the paper's Table 2 (energy 79 -> 85 % of Exp-1a as aUb goes 0.001 -> 1) cannot be
+compared like for like. A designer asks two questions here, and this section answers both from
+the same bundle, without a re-bake:
+
+1. *How much shading gives partial dimming?* A neutral screen of transmittance ``tau`` in
+   front of the glazing multiplies every daylight basis by ``tau``: light transport is linear
+   and a neutral, non-diffusing filter scales radiance, so ``d_t -> tau d_t`` exactly (the
+   screen's own interreflection with the glass is neglected). For each ``tau`` in
+   :data:`SHADE_TAUS` the Exp-1e series (aUc = 1, aUb in :data:`SHADE_A_UB`, aE = 0) and
+   Exp-1f (aUc = 1, aUb = 0.001, aE = 0.1) run as one vectorised batch, with the paper's law
+   (30 iterations per 10-minute step).
+2. *Does uniformity cost energy in this room at all, or is it the controller's lag?* For the
+   same settings the converged optimum of ``J`` (``controller.core.solve``, no lag) is
+   computed every :data:`OPT_EVERY` steps of the working hours. docs/demo.md derives why the
+   brightness-uniformity term can move the total either way: its gradient sums to zero over
+   the fixtures, so it only redistributes light, and the sign of the energy change is set by
+   the room's transport ``C`` and by which fixtures are clamped at 0.
+
+Saved in ``out/runs/shade/shade.npz``: ``taus`` (K,), ``weights`` (S, 3), ``u`` (K, S, T, 3N)
+and ``y`` (K, S, T, 3M) of the batch runs, ``u_opt`` (K, S, P, 3N) at the steps ``opt_steps``
+(P,), ``D_share`` (K,) (daylight as % of the setpoint reading, working-hours mean), plus
+``y_des``, ``u_sp``, ``hours``, ``adjacency``, ``power_w_fixture``. The report recomputes every
+figure from these arrays.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from ..controller.bundle import Bundle
+from . import experiments as X
+from . import metrics, pipeline
+
+#: Screen transmittances tried (1 = no screen, the bundle as baked).
+SHADE_TAUS = (1.0, 0.3, 0.1, 0.03)
+#: The Exp-1e aUb series (paper Table 2), then Exp-1f.
+SHADE_A_UB = (0.001, 0.01, 0.1, 1.0)
+#: Converged optimum every this many steps (30 min at 10-minute steps).
+OPT_EVERY = 3
+
+
+def shade_weights() -> np.ndarray:
+    """(S, 3) settings: Exp-1e for each aUb, then Exp-1f."""
+    w = [(X.SWEEP_A_UC, ub, 0.0) for ub in SHADE_A_UB]
+    w.append(tuple(X.BY_KEY["exp1f"].weights))
+    return np.array(w, dtype=float)
+
+
+def opt_steps(hours: np.ndarray, every: int = OPT_EVERY,
+              window: tuple[str, str] = X.ENERGY_WINDOW) -> np.ndarray:
+    """Working-hours steps at which the converged optimum is computed."""
+    idx = np.flatnonzero(metrics.window_mask(hours, window))
+    return idx[::every]
+
+
+def run_shade(bundle: Bundle, out_dir: Path, *, source: str, note: str,
+              progress: Callable[[str], None] = print) -> Path:
+    """Run every (tau, setting) pair; save ``shade.npz`` + ``meta.json``; return the npz path."""
+    if not bundle.n_times:
+        raise pipeline.NotBuiltYet("daylight", f"{bundle.room} has no daylight bases: nothing to shade")
+    from ..controller.core import Weights, solve  # the controller is a hard dependency here
+
+    t0 = time.perf_counter()
+    W = shade_weights()
+    N = bundle.n_fixtures
+    u_sp = np.tile(np.asarray(X.UNIFORM_SETPOINT, float), (N, 1))
+    y_des = bundle.C @ u_sp.ravel()
+    e = pipeline.energy_weights(bundle)
+    u0 = np.tile(np.asarray(X.INITIAL_U, float), N)
+    hours = metrics.hours_of(bundle.times)
+    steps = opt_steps(hours)
+    K, S, T = len(SHADE_TAUS), len(W), bundle.n_times
+    U = np.zeros((K, S, T, 3 * N), np.float32)
+    Y = np.zeros((K, S, T, 3 * bundle.n_sensors), np.float32)
+    U_opt = np.zeros((K, S, len(steps), 3 * N))
+    share = np.zeros(K)
+    m = metrics.window_mask(hours, X.ENERGY_WINDOW)
+    for k, tau in enumerate(SHADE_TAUS):
+        progress(f"  shade: tau = {tau:g}: {S} settings x {T} steps (one batch) + converged "
+                 f"optimum at {len(steps)} steps")
+        D = tau * bundle.D
+        bt = pipeline.run_batch(bundle.C, y_des, D, W, adjacency=bundle.adjacency_index, e=e,
+                                iterations=X.ITERATIONS, u0=u0)
+        U[k], Y[k] = np.asarray(bt.u), np.asarray(bt.y)
+        share[k] = 100.0 * float(D[m].sum(axis=1).mean() / y_des.sum())
+        for s, w in enumerate(W):
+            prev = None
+            for p, t in enumerate(steps):
+                u, _ = solve(bundle.C, D[t], y_des, bundle.adjacency_index, e, Weights(*w),
+                             u0=prev, tol=1e-9)
+                U_opt[k, s, p] = prev = u
+    out_dir.mkdir(parents=True, exist_ok=True)
+    meta_path = out_dir / "meta.json"
+    if meta_path.exists():
+        meta_path.unlink()
+    pipeline.save_npz(out_dir / "shade.npz", {
+        "taus": np.asarray(SHADE_TAUS, float), "weights": W, "u": U, "y": Y, "u_opt": U_opt,
+        "opt_steps": steps, "D_share": share, "y_des": y_des, "u_sp": u_sp, "hours": hours,
+        "adjacency": bundle.adjacency_index, "power_w_fixture": bundle.power_w})
+    pipeline.write_meta(out_dir, {"key": "shade", "room": bundle.room, "bundle_source": source,
+                                  "bundle_note": note, "seconds": round(time.perf_counter() - t0, 3)})
+    return out_dir / "shade.npz"
+
+
+def shade_objectives(npz: dict[str, np.ndarray],
+                     window: tuple[str, str] = X.ENERGY_WINDOW) -> dict[str, np.ndarray]:
+    """Per (tau, setting): energy % of Exp-1a's inputs (controller and optimum), spread, error."""
+    pw = np.asarray(npz["power_w_fixture"], float).ravel()
+    P_sp = float(np.asarray(npz["u_sp"], float).ravel() @ pw)
+    m = metrics.window_mask(npz["hours"], window)
+    u = np.asarray(npz["u"], float)                       # (K, S, T, 3N)
+    energy = 100.0 * (u @ pw)[..., m].mean(axis=-1) / P_sp
+    energy_opt = 100.0 * (np.asarray(npz["u_opt"], float) @ pw).mean(axis=-1) / P_sp
+    # the controller at the same steps as the optimum: the lag comparison is like for like
+    at = np.asarray(npz["opt_steps"], int)
+    energy_at = 100.0 * (u[..., at, :] @ pw).mean(axis=-1) / P_sp
+    spread = metrics.neighbour_brightness_spread(u, npz["adjacency"])[..., m].mean(axis=-1)
+    err = metrics.setpoint_error(np.asarray(npz["y"], float), npz["y_des"])[..., m].mean(axis=-1)
+    return {"taus": np.asarray(npz["taus"], float), "weights": np.asarray(npz["weights"], float),
+            "energy_pct": energy, "energy_opt_pct": energy_opt, "energy_at_opt_steps_pct": energy_at,
+            "brightness_spread": spread,
+            "setpoint_error": err, "daylight_share": np.asarray(npz["D_share"], float)}
+
+
+def load_shade(out_dir: Path) -> tuple[dict[str, np.ndarray], dict[str, Any]] | None:
+    d = Path(out_dir)
+    if not (d / "meta.json").exists() or not (d / "shade.npz").exists():
+        return None
+    return metrics.load_npz(d / "shade.npz"), json.loads((d / "meta.json").read_text())
