@@ -49,6 +49,17 @@ def load_npz(path: Path) -> dict[str, np.ndarray]:
         return {k: np.array(z[k]) for k in z.files}
 
 
+def load_saved(out_dir: str | Path, npz_name: str) -> tuple[dict[str, np.ndarray], dict[str, Any]] | None:
+    """A batch section's ``<npz_name>`` and ``meta.json`` under ``out_dir``, or None if either is missing.
+
+    ``meta.json`` is written last (after the arrays), so its presence means a complete save.
+    """
+    d = Path(out_dir)
+    if not (d / "meta.json").exists() or not (d / npz_name).exists():
+        return None
+    return load_npz(d / npz_name), json.loads((d / "meta.json").read_text())
+
+
 def load_run(run_dir: str | Path) -> Run | None:
     """The saved run in ``run_dir``, or None when it is absent or incomplete (no meta.json)."""
     d = Path(run_dir)

@@ -499,13 +499,18 @@ class Page:
         self.summary.append(("video", st, ""))
         return "\n".join(h)
 
+    def batch_head(self, name: str, has_data: bool) -> tuple[list[str], str]:
+        """Heading and status of a one-batch section; records an empty summary row if no data."""
+        st, msg = self.section_status(name, has_data)
+        if not has_data:
+            self.summary.append((name, st, ""))
+        return [f"<h2 id='{name}'>{esc(X.SECTION_TITLES[name])}</h2>", status_badge(st, msg)], st
+
     def sec_sweep(self) -> str:
         d = self.out / "runs" / "sweep"
         got = load_sweep(d)
-        st, msg = self.section_status("sweep", got is not None)
-        h = [f"<h2 id='sweep'>{esc(X.SECTION_TITLES['sweep'])}</h2>", status_badge(st, msg)]
+        h, st = self.batch_head("sweep", got is not None)
         if got is None:
-            self.summary.append(("sweep", st, ""))
             return "\n".join(h)
         npz, meta = got
         obj = sweep_objectives(npz, W)
@@ -529,10 +534,8 @@ class Page:
     def sec_shade(self) -> str:
         d = self.out / "runs" / "shade"
         got = load_shade(d)
-        st, msg = self.section_status("shade", got is not None)
-        h = [f"<h2 id='shade'>{esc(X.SECTION_TITLES['shade'])}</h2>", status_badge(st, msg)]
+        h, st = self.batch_head("shade", got is not None)
         if got is None:
-            self.summary.append(("shade", st, ""))
             return "\n".join(h)
         npz, meta = got
         obj = shade_objectives(npz, W)

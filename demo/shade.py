@@ -29,7 +29,6 @@ figure from these arrays.
 
 from __future__ import annotations
 
-import json
 import time
 from pathlib import Path
 from typing import Any, Callable
@@ -132,7 +131,4 @@ def shade_objectives(npz: dict[str, np.ndarray],
 
 
 def load_shade(out_dir: Path) -> tuple[dict[str, np.ndarray], dict[str, Any]] | None:
-    d = Path(out_dir)
-    if not (d / "meta.json").exists() or not (d / "shade.npz").exists():
-        return None
-    return metrics.load_npz(d / "shade.npz"), json.loads((d / "meta.json").read_text())
+    return metrics.load_saved(out_dir, "shade.npz")

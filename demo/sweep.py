@@ -17,7 +17,6 @@ better on one.
 
 from __future__ import annotations
 
-import json
 import time
 from pathlib import Path
 from typing import Any, Callable
@@ -93,7 +92,4 @@ def sweep_objectives(npz: dict[str, np.ndarray],
 
 
 def load_sweep(out_dir: Path) -> tuple[dict[str, np.ndarray], dict[str, Any]] | None:
-    d = Path(out_dir)
-    if not (d / "meta.json").exists() or not (d / "sweep.npz").exists():
-        return None
-    return metrics.load_npz(d / "sweep.npz"), json.loads((d / "meta.json").read_text())
+    return metrics.load_saved(out_dir, "sweep.npz")
