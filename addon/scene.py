@@ -193,7 +193,8 @@ def apply_daylight(scene, bundle, frames, a: int, daylight: bool) -> list[str]:
 
     Day (sun up and daylight on): the Sun light shows (``hide_render`` off) with the
     clear-sky strength of :func:`sun.track` (or its own energy when no strength is known),
-    the world's Background strength is its own value, or 1 (the farm's) when that is 0.
+    the world's Background strength is the farm's per-time sky strength when the bundle
+    records it (``farm.daylight.per_time``), else its own value, or 1 when that is 0.
     Night or daylight off: the sun is hidden with energy 0 and the Background strength 0
     (the farm's night basis is zero).
     """
@@ -232,8 +233,10 @@ def apply_daylight(scene, bundle, frames, a: int, daylight: bool) -> list[str]:
             scene.world[key] = float(sock.default_value)
         nominal = float(scene.world[key]) or 1.0
         day = on if pos else np.full(n, bool(daylight))
+        sky_w = (np.array([nominal if p.sky_strength is None else p.sky_strength for p in pos])
+                 if pos else np.full(n, nominal))
         set_keys(nt, f'nodes["{bg.name}"].inputs[1].default_value', 0, frames,
-                 np.where(day, nominal, 0.0))
+                 np.where(day, sky_w, 0.0))
         done.append("world")
     return done
 

@@ -30,6 +30,7 @@ class SunPosition:
     azimuth_deg: float     # compass bearing, clockwise from north
     elevation_deg: float   # above the horizon (apparent, with refraction, from track())
     strength: float | None = None   # Sun lamp strength (W/m^2) when known
+    sky_strength: float | None = None   # world Background strength of the Nishita sky when known
 
     @property
     def up(self) -> bool:
@@ -117,7 +118,9 @@ def refraction_deg(elevation_deg: float) -> float:
 
 
 LM_PER_W = 683.0
-BEAM_EFFICACY_LM_PER_W = 100.0   # the farm's default luminous efficacy of the direct beam
+# a fixed luminous efficacy of the direct beam for the no-pvlib fallback only; farm bundles carry
+# the strengths they were baked with (Perez 1990 efficacy, :func:`baked_strengths`)
+BEAM_EFFICACY_LM_PER_W = 100.0
 
 
 def fallback_strength(elevation_deg: float) -> float:
@@ -135,8 +138,43 @@ def fallback_strength(elevation_deg: float) -> float:
     return dni * BEAM_EFFICACY_LM_PER_W / LM_PER_W
 
 
+def baked_strengths(bundle) -> list[tuple[float | None, float | None]] | None:
+    """(sun strength, sky strength) per bundle time as the farm rendered the daylight bases.
+
+    From the manifest's ``farm.daylight.per_time`` (docs/farm.md, "Daylight"): the Sun lamp
+    strength (Perez beam efficacy x Solis DNI / 683) and the Nishita Background strength that
+    makes the sky's horizontal illuminance Perez's diffuse one. None when the bundle has no
+    such record (not baked by the farm, or baked before it was written).
+    """
+    per = (((bundle.extra.get("farm") or {}).get("daylight") or {}).get("per_time"))
+    if not isinstance(per, list) or len(per) != bundle.n_times:
+        return None
+    out = []
+    for r in per:
+        if not isinstance(r, dict):   # night: no daylight task, a zero basis
+            out.append((0.0, 0.0))
+            continue
+        sun, sky = r.get("sun_strength"), r.get("sky_strength")
+        out.append((None if sun is None else float(sun), None if sky is None else float(sky)))
+    return out
+
+
 def track(bundle, a: int = 0, n: int | None = None) -> list[SunPosition]:
-    """The sun at bundle times ``a .. a+n-1`` (see the module docstring for the sources)."""
+    """The sun at bundle times ``a .. a+n-1`` (see the module docstring for the sources).
+
+    Where the farm recorded the strengths it baked with (:func:`baked_strengths`), those
+    replace the computed ones, so the add-on's sun and sky match the daylight bases exactly.
+    """
+    pos = _track_positions(bundle, a, n)
+    baked = baked_strengths(bundle)
+    if baked is None or not pos:
+        return pos
+    return [SunPosition(p.azimuth_deg, p.elevation_deg,
+                        p.strength if sun is None else sun, sky)
+            for p, (sun, sky) in zip(pos, baked[a:a + len(pos)])]
+
+
+def _track_positions(bundle, a: int, n: int | None) -> list[SunPosition]:
     n = bundle.n_times - a if n is None else n
     sun = bundle.extra.get("sun")
     if isinstance(sun, list) and len(sun) == bundle.n_times:

@@ -83,3 +83,22 @@ def test_fallback_strength_is_close_to_the_farms_clear_sky_model():
     assert np.all(np.abs(ours / solis - 1) < 0.25)        # an approximation, within 25 %
     assert np.all(np.diff(ours) > 0)                      # brighter as the sun climbs
     assert sun.fallback_strength(-1.0) == 0.0
+
+
+def test_track_uses_the_strengths_the_farm_baked_with():
+    """farm.daylight.per_time (sun and sky strength per time, null at night) wins over the
+    computed clear-sky strength, so the add-on's sun and sky match the daylight bases."""
+    from lightloop.controller.toyroom import make_toy_bundle
+
+    b = make_toy_bundle(2, 1, n_times=4, floor_res=10)
+    b.extra["sun"] = [{"azimuth_deg": 10.0 * i, "elevation_deg": 5.0 * i, "strength": 2.0} for i in range(4)]
+    per = [None, {"sun_strength": 3.5, "sky_strength": 2.2}, {"sun_strength": 4.0, "sky_strength": 2.4},
+           {"sun_strength": 4.5, "sky_strength": None}]
+    b.extra["farm"] = {"daylight": {"per_time": per}}
+    tr = sun.track(b)
+    assert [p.strength for p in tr] == [0.0, 3.5, 4.0, 4.5]
+    assert [p.sky_strength for p in tr] == [0.0, 2.2, 2.4, None]
+    assert [p.azimuth_deg for p in tr] == [0.0, 10.0, 20.0, 30.0]   # positions still from "sun"
+    assert [p.strength for p in sun.track(b, 2, 2)] == [4.0, 4.5]
+    b.extra["farm"]["daylight"]["per_time"] = per[:3]                 # wrong length: ignored
+    assert [p.strength for p in sun.track(b)] == [2.0] * 4
