@@ -121,7 +121,7 @@ def _noise_and_ratio(room_dir: Path, preset: str, ratio: bool) -> dict:
 
     try:
         spec = load_room(room_dir.name.rsplit("-", 1)[0])
-        suns = [x for x in sun_for_times(spec) if x is not None]
+        suns = [x for x in sun_for_times(spec, room) if x is not None]
     except Exception:  # noqa: BLE001 - a room without daylight
         suns = []
     if suns:

@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from ..controller.bundle import Bundle, Fixture, Sensor, normalise, save_bundle
+from .denoise import METHOD as DENOISE_METHOD, denoise_kinds, denoised_rel
 from .photometry import BAKE_TO_LUX, RAW_TO_LUX
 from .plan import CODE_VERSION, _safe
 from .quality import ANGLE_EDGES_DEG, Quality
@@ -113,6 +114,9 @@ def assemble(spec: RoomSpec, room: dict[str, Any], tasks: list[dict[str, Any]], 
     lightmaps = {"uv_map": "lightloop_atlas", "resolution": q.lightmap_px, "value_to_lux": BAKE_TO_LUX,
                  "fixtures": {f["id"]: f"lightmaps/fixture_{_safe(f['id'])}.exr" for f in fixtures},
                  "times": lm_times}
+    dn = denoise_kinds(q)
+    if dn & {"fixture_lightmap", "daylight_lightmap"}:  # optional display copies (docs/bundle.md)
+        lightmaps["denoised"] = _denoised_entry(lightmaps, "fixture_lightmap" in dn, "daylight_lightmap" in dn)
     views: dict[str, Any] = {}
     for v in room.get("views", []):
         vt = by_id.get(f"view.{v['name']}.fixtures")
@@ -127,11 +131,16 @@ def assemble(spec: RoomSpec, room: dict[str, Any], tasks: list[dict[str, Any]], 
             "times": [f"{vd}/time_{i:03d}.exr" if by_id.get(f"daylight.{i:03d}") else ""
                       for i in range(T)],
             "value": "radiance W/m^2/sr (x683 = cd/m^2)"}
+        if dn & {"fixture_view", "daylight_view"}:
+            views[v["name"]]["denoised"] = _denoised_entry(views[v["name"]], "fixture_view" in dn,
+                                                           "daylight_view" in dn)
     farm = {"bundle_key": bundle_key, "quality": q.name, "code_version": CODE_VERSION,
             "raw_unit": "W/m^2 (x683 = lux)", "raw_max_C": float(np.max(C)),
             "glazing_in_geometry": True, "daylight_times": day,
             "night_basis": "zero (sun below the horizon)",
             "D_by_angle": "computed" if Db is not None else f"not computed at quality {q.name}",
+            "denoised": sorted(dn),
+            "daylight": _daylight_summary(spec, tasks, T),
             "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
             "source": spec.source}
     bundle = Bundle(room=spec.name, fixtures=fx, sensors=ss, adjacency=adjacency, times=times,
@@ -145,11 +154,11 @@ def assemble(spec: RoomSpec, room: dict[str, Any], tasks: list[dict[str, Any]], 
         inner = stage / "bundle"
         save_bundle(bundle, inner)
         _link(cache / "room.blend", inner / "room.blend")
-        for rel in list(lightmaps["fixtures"].values()) + [t for t in lm_times if t]:
-            _link(cache / rel, inner / rel)
-        for v in views.values():
-            for rel in list(v["fixtures"].values()) + [t for t in v["times"] if t]:
-                _link(cache / rel, inner / rel)
+        for entry in [lightmaps, lightmaps.get("denoised")] + [x for v in views.values()
+                                                                for x in (v, v.get("denoised"))]:
+            if entry:
+                for rel in list(entry.get("fixtures", {}).values()) + [t for t in entry.get("times", []) if t]:
+                    _link(cache / rel, inner / rel)
         if out.exists():
             old = out.with_name(f".{out.name}.old-{os.getpid()}")
             os.replace(out, old)
@@ -160,6 +169,45 @@ def assemble(spec: RoomSpec, room: dict[str, Any], tasks: list[dict[str, Any]], 
     finally:
         shutil.rmtree(stage, ignore_errors=True)
     return out
+
+
+def _denoised_entry(raw: dict[str, Any], fixtures: bool, times: bool) -> dict[str, Any]:
+    """The ``denoised`` sub-entry of a lightmaps/view entry: its ``fixtures`` and/or
+    ``times`` (only the kinds the quality denoises) under ``denoised/``."""
+    e: dict[str, Any] = {}
+    if fixtures:
+        e["fixtures"] = {k: denoised_rel(p) for k, p in raw["fixtures"].items()}
+    if times:
+        e["times"] = [denoised_rel(t) for t in raw["times"]]
+    e["method"] = DENOISE_METHOD
+    e["note"] = "display only (not linear); the raw entries are the bases to superpose"
+    return e
+
+
+def _daylight_summary(spec: RoomSpec, tasks: list[dict[str, Any]], T: int) -> dict[str, Any] | None:
+    """The sun and sky magnitudes each daylight time was rendered with (null at night):
+    ``docs/farm.md``, "Daylight"."""
+    if T == 0:
+        return None
+    by_id = {t["id"]: t for t in tasks}
+    keys = ("sun_strength", "beam_efficacy_lm_per_w", "diffuse_efficacy_lm_per_w",
+            "diffuse_illuminance_lux", "nishita_irradiance", "sky_strength")
+    per = []
+    for i in range(T):
+        t = by_id.get(f"daylight.{i:03d}")
+        if t is None:
+            per.append(None)
+            continue
+        s = t["params"]["sun"]
+        per.append({k: s.get("strength" if k == "sun_strength" else k) for k in keys})
+    dl = spec.daylight
+    fixed = getattr(dl, "beam_efficacy_lm_per_w", None)
+    ground = next((t["params"]["sun"].get("ground_reflectance") for t in tasks
+                   if t["kind"] == "daylight"), None)
+    return {"beam_efficacy": "perez-1990" if fixed is None else f"fixed {fixed} lm/W",
+            "sky": "Nishita x sky_strength: horizontal illuminance = Perez K_d x Solis DHI",
+            "precipitable_water_cm": getattr(dl, "precipitable_water_cm", None),
+            "ground_reflectance": ground, "per_time": per}
 
 
 def _link(src: Path, dst: Path) -> None:

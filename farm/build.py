@@ -13,7 +13,13 @@ What the file holds (a user can open and edit it):
   custom property ``lightloop_sensor`` (id) and its model settings.
 * ``Daylight``: the Sun lamp (angle 0.526 deg), glazing panes (Transparent BSDF of the
   window's transmittance) and light portals in every window; the World is a Nishita sky
-  with its own sun disc off.
+  with its own sun disc off; for a room with windows, ``lightloop_ground``: a grey diffuse
+  ground of ``daylight.ground_reflectance`` (default 0.2) at floor level around the room,
+  20 km out (it hides the Nishita sky's bright band below the horizon and reflects the
+  sunlit ground in). It is not part of the atlas, so it is never baked.
+* ``room.json`` also holds ``"nishita"``: the sky's own horizontal irradiance over sun
+  elevation (``farm/render.py: nishita_table``) for the spec's sky settings, from which the
+  plan sets each daylight time's sky strength (``docs/farm.md``, "Daylight").
 * ``Views``: one camera per named view.
 
 The geometry itself comes from ``farm/geometry.py`` (pure), so what is built here is
@@ -117,6 +123,9 @@ def build_room(spec: RoomSpec, blend_path: str | os.PathLike, *, lightmap_px: in
             # orient the portal's local X along the wall so its size matches the window
             _align_x(po, u, n)
 
+    if spec.windows:
+        R.ground_plane("lightloop_ground", (0.0, 0.0, W, L), reflectance=ground_reflectance(spec),
+                       z=0.0, coll=cols["Daylight"])
     R.sun_lamp("lightloop_sun", coll=cols["Daylight"])
     scene.world = bpy.data.worlds.new("lightloop_world")
     R.set_world_nishita(scene, {"sky_type": "NISHITA", "sun_disc": False,
@@ -139,7 +148,30 @@ def build_room(spec: RoomSpec, blend_path: str | os.PathLike, *, lightmap_px: in
     desc = describe_scene(scene, name=spec.name)
     desc["lightmap_px"] = lightmap_px
     save_blend(blend_path)
+    desc["nishita"] = sky_table_json(sky_key_of(spec))
     return desc
+
+
+def ground_reflectance(spec: RoomSpec) -> float:
+    """The ground outside a built room's windows (``daylight.ground_reflectance``, 0.2)."""
+    return float(getattr(spec.daylight, "ground_reflectance", 0.2)) if spec.daylight else 0.2
+
+
+def sky_key_of(spec: RoomSpec) -> dict[str, float] | None:
+    """The Nishita settings of a spec's daylight (``farm.sun.nishita_key``), or None when it
+    has no daylight schedule."""
+    from .sun import nishita_key
+
+    if not spec.times():
+        return None
+    return nishita_key(spec.daylight, spec.site.altitude_m if spec.site else 0.0)
+
+
+def sky_table_json(key: dict[str, float] | None) -> dict[str, Any] | None:
+    """``room.json``'s ``"nishita"`` entry: the measured table for ``key`` (None: none)."""
+    if key is None:
+        return None
+    return R.nishita_table(key).to_json()
 
 
 def _align_x(ob: Any, u: Any, n: Any) -> None:
@@ -253,7 +285,7 @@ def describe_scene(scene: Any, name: str) -> dict[str, Any]:
 
 
 def scan_user_blend(src: str | os.PathLike, dst: str | os.PathLike, *, lightmap_px: int,
-                    name: str) -> dict[str, Any]:
+                    name: str, sky: dict[str, float] | None = None) -> dict[str, Any]:
     """Prepare a user's own .blend for baking; save it as ``dst``; describe it.
 
     * fixtures: lights (area/point/spot) or emissive meshes in a collection ``Fixtures``,
@@ -263,7 +295,9 @@ def scan_user_blend(src: str | os.PathLike, dst: str | os.PathLike, *, lightmap_
     * every other visible mesh is a room surface: it gets the ``lightloop_atlas`` UV map
       (Blender's Lightmap Pack over all of them together) if it lacks one, and a grey
       diffuse material if it has none;
-    * a hidden ``lightloop_sun`` Sun lamp is added if missing (daylight tasks aim it).
+    * a hidden ``lightloop_sun`` Sun lamp is added if missing (daylight tasks aim it);
+    * no ground is added (model your own surroundings); with ``sky`` (the spec's
+      ``farm.sun.nishita_key``) ``room.json`` gets the Nishita table for the sky strength.
     The user's file itself is never modified.
     """
     import bpy
@@ -292,7 +326,8 @@ def scan_user_blend(src: str | os.PathLike, dst: str | os.PathLike, *, lightmap_
         ob["lightloop_index"] = i
     surfaces = [o for o in scene.objects if o.type == "MESH" and o not in fset and o not in sset
                 and "lightloop_fixture" not in o and "lightloop_sensor" not in o
-                and not o.hide_render and len(o.data.polygons) > 0 and "lightloop_glazing" not in o]
+                and not o.hide_render and len(o.data.polygons) > 0 and "lightloop_glazing" not in o
+                and "lightloop_ground" not in o]  # a farm-built ground is never baked
     if not surfaces:
         raise RuntimeError(f"{src}: no room surfaces (visible meshes) to bake")
     grey = None
@@ -333,4 +368,5 @@ def scan_user_blend(src: str | os.PathLike, dst: str | os.PathLike, *, lightmap_
     desc["lightmap_px"] = lightmap_px
     desc["source_blend"] = str(src)
     save_blend(dst)
+    desc["nishita"] = sky_table_json(sky)
     return desc

@@ -37,6 +37,35 @@ TASK_FN = "lightloop.farm.worker:run_task"
 OnDone = Callable[[dict[str, Any], dict[str, Any]], None]
 
 
+class WorkerStartError(RuntimeError):
+    """Worker processes keep dying before they are ready (e.g. ``--blender`` is not Blender).
+
+    The message names the command, the exit code, the worker log and its last lines; the
+    runner reports it as a :class:`~.runner.FarmError` (no traceback)."""
+
+
+def resolve_blender(blender: str) -> str:
+    """The absolute path of the Blender binary ``blender`` (a path or a name on PATH).
+
+    Raises FileNotFoundError naming the option when it is missing or not executable, so
+    a typo fails before anything is built, with a message instead of a traceback.
+    """
+    exe = shutil.which(blender)
+    if exe is None:
+        raise FileNotFoundError(
+            f"Blender binary {blender!r} (--blender / LIGHTLOOP_BLENDER) not found or not executable: "
+            "give the path of a Blender 4.5 executable, or leave the option out to use the bpy module")
+    return os.path.abspath(exe)
+
+
+def _tail(path: Path, n: int = 5) -> str:
+    try:
+        lines = path.read_text(encoding="utf-8", errors="replace").strip().splitlines()
+    except OSError:
+        return "(no log)"
+    return " | ".join(lines[-n:]) or "(empty log)"
+
+
 class Executor(Protocol):
     parallelism: int
 
@@ -85,9 +114,15 @@ class _Worker:
         log_path.parent.mkdir(parents=True, exist_ok=True)
         self.log_path = log_path
         self._log = open(log_path, "ab")
-        self.proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=self._log, stderr=subprocess.STDOUT,
-                                     pass_fds=(w,), env=env, start_new_session=True)
-        os.close(w)
+        try:
+            self.proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=self._log, stderr=subprocess.STDOUT,
+                                         pass_fds=(w,), env=env, start_new_session=True)
+        except OSError:
+            self._log.close()
+            os.close(r)
+            raise
+        finally:
+            os.close(w)
         self.task: dict[str, Any] | None = None
         self.ready = False
         self._r = os.fdopen(r, "r", encoding="utf-8")
@@ -147,7 +182,7 @@ class LocalPoolExecutor:
     def __init__(self, workers: int = 2, *, blender: str | None = None, python: str | None = None,
                  log_dir: str | os.PathLike | None = None, env: dict[str, str] | None = None):
         self.parallelism = max(1, int(workers))
-        self.blender = blender
+        self.blender = resolve_blender(blender) if blender else None
         self.python = python or sys.executable
         self.log_dir = Path(log_dir) if log_dir else None
         self.env = dict(os.environ if env is None else env)
@@ -157,15 +192,18 @@ class LocalPoolExecutor:
 
     def _cmd(self) -> list[str]:
         if self.blender:
-            exe = shutil.which(self.blender) or self.blender
-            script = Path(__file__).with_name("worker.py")
-            return [exe, "-b", "--factory-startup", "--python-exit-code", "1", "-P", str(script),
+            script = Path(__file__).resolve().with_name("worker.py")
+            return [self.blender, "-b", "--factory-startup", "--python-exit-code", "1", "-P", str(script),
                     "--", "--serve"]
         return [self.python, "-m", "lightloop.farm.worker", "--serve"]
 
     def _spawn(self, log_dir: Path) -> _Worker:
         self._n += 1
-        w = _Worker(self._cmd(), self.env, log_dir / f"worker-{os.getpid()}-{self._n}.log", self._results)
+        cmd = self._cmd()
+        try:
+            w = _Worker(cmd, self.env, log_dir / f"worker-{os.getpid()}-{self._n}.log", self._results)
+        except OSError as e:  # e.g. not an executable format, permission denied
+            raise WorkerStartError(f"cannot start a farm worker: {' '.join(cmd)}: {e}") from None
         self._workers.append(w)
         return w
 
@@ -209,8 +247,10 @@ class LocalPoolExecutor:
                     elif not w.ready:
                         start_failures += 1
                         if start_failures > 2 * self.parallelism:
-                            raise RuntimeError(f"farm worker failed to start (exit code "
-                                               f"{msg.get('returncode')}); see {w.log_path}")
+                            raise WorkerStartError(
+                                f"farm worker failed to start {start_failures} times (exit code "
+                                f"{msg.get('returncode')}): {' '.join(self._cmd())}\n  its log: "
+                                f"{w.log_path}\n  last lines: {_tail(w.log_path)}")
                     continue
                 if w.task is None:
                     continue

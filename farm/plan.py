@@ -17,6 +17,10 @@ daylight       one daylight time: ortho render (D row), fisheyes    sensors/time
                the lightmap bake -- one sky set-up for all          views/<v>/time_<iii>.exr
 =============  ===================================================  ===============================
 
+When the quality denoises display bases (``Quality.denoise_display``, ``farm/denoise.py``),
+lightmap, view and daylight tasks also list the ``denoised/`` copies of their EXRs as
+outputs (after the raw ones), and their hashes include which kinds are denoised.
+
 A task's hash covers exactly what changes its output: the room geometry and materials
 (``G``), the emission of the fixtures it lights, the sensors it reads, the sun and sky at
 its time, the quality settings it uses and :data:`CODE_VERSION`. Night times (sun below the
@@ -34,11 +38,16 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
+from .denoise import denoised_path, should_denoise
 from .quality import ANGLE_EDGES_DEG, Quality
 from .roomspec import RoomSpec, spec_to_json
 from .sensors import ortho_frame
 
 CODE_VERSION = "4"
+# what stage 1 puts in room.blend/room.json for daylight (the ground outside the windows,
+# the Nishita table); part of the stage-1 key so an older room.json is rebuilt. Fixture
+# tasks do not depend on it: their light never passes the glazing (0 transparent bounces)
+DAYLIGHT_SCENE_VERSION = "ground-1+nishita-table-1"
 
 
 def content_hash(obj: Any) -> str:
@@ -93,6 +102,17 @@ _VIEW = ("view_scale", "view_samples", "view_adaptive_threshold") + _PATHS
 _DAY = ("daylight_transparent_bounces",)
 
 
+def _dn(q: Quality, *kinds: str) -> dict[str, Any]:
+    """Hash part for denoised display copies: empty when none (so hashes stay as before)."""
+    on = sorted(k for k in kinds if should_denoise(q, k))
+    return {"denoise": on} if on else {}
+
+
+def _with_denoised(q: Quality, kind: str, raw: list[str]) -> list[str]:
+    """``raw`` display outputs plus their ``denoised/`` copies when ``q`` denoises ``kind``."""
+    return [denoised_path(o) for o in raw] if should_denoise(q, kind) else []
+
+
 # ---------------------------------------------------------------------------------------
 # stage 1
 # ---------------------------------------------------------------------------------------
@@ -100,14 +120,27 @@ def stage1(spec: RoomSpec, spec_data: dict[str, Any] | None, q: Quality, cache: 
     """The task that makes ``room.blend`` and ``room.json``."""
     cache = Path(cache)
     outs = [str(cache / "room.blend"), str(cache / "room.json")]
+    sky = _sky_key(spec)
     if spec.blend:
-        key = {"blend_sha256": file_hash(spec.blend), "lightmap_px": q.lightmap_px, "name": spec.name}
+        key = {"blend_sha256": file_hash(spec.blend), "lightmap_px": q.lightmap_px, "name": spec.name,
+               "sky": sky, "daylight_scene": DAYLIGHT_SCENE_VERSION}
         return _task("scan", "scan", key, outs, cache,
-                     {"source_blend": spec.blend, "lightmap_px": q.lightmap_px, "name": spec.name}, q)
-    key = {"spec": spec_to_json(spec), "atlas": [q.lightmap_px, q.gutter_px]}
+                     {"source_blend": spec.blend, "lightmap_px": q.lightmap_px, "name": spec.name,
+                      "sky": sky}, q)
+    key = {"spec": spec_to_json(spec), "atlas": [q.lightmap_px, q.gutter_px],
+           "daylight_scene": DAYLIGHT_SCENE_VERSION}
     return _task("build", "build", key, outs, cache,
                  {"spec_data": spec_data, "spec_source": spec.source,
                   "lightmap_px": q.lightmap_px, "gutter_px": q.gutter_px}, q)
+
+
+def _sky_key(spec: RoomSpec) -> dict[str, float] | None:
+    """The Nishita settings the build/scan task tabulates (None without a schedule)."""
+    from .sun import nishita_key
+
+    if not spec.times():
+        return None
+    return nishita_key(spec.daylight, spec.site.altitude_m if spec.site else 0.0)
 
 
 def _task(tid: str, kind: str, key: dict[str, Any], outputs: list[str], cache: Path,
@@ -123,20 +156,35 @@ def _task(tid: str, kind: str, key: dict[str, Any], outputs: list[str], cache: P
 # ---------------------------------------------------------------------------------------
 # stage 2
 # ---------------------------------------------------------------------------------------
-def sun_for_times(spec: RoomSpec) -> list[dict[str, Any] | None]:
-    """Per schedule time: the sun + sky dict for daylight tasks, or None at night."""
-    from .sun import sky_settings, sun_states
+def sun_for_times(spec: RoomSpec, room: dict[str, Any] | None = None) -> list[dict[str, Any] | None]:
+    """Per schedule time: the sun + sky dict for daylight tasks, or None at night.
+
+    ``room`` (the parsed room.json) supplies the measured Nishita table that sets each
+    time's ``sky_strength``; without it ``sky_strength`` is None (a daylight task refuses
+    to run on that)."""
+    from .sun import NishitaTable, sky_settings, sun_states
 
     times = spec.times()
     if not times:
         return []
+    table = None
+    if room is not None:
+        if not room.get("nishita"):
+            raise ValueError(f"{room.get('source', 'room.json')}: room.json has no Nishita sky "
+                             "table (made by an older farm); delete the bake cache's room.json "
+                             "and bake again")
+        table = NishitaTable.from_json(room["nishita"])
+    ground = None
+    if not spec.blend and spec.windows:
+        ground = float(getattr(spec.daylight, "ground_reflectance", 0.2))
     out: list[dict[str, Any] | None] = []
-    for st in sun_states(times, spec.site, spec.daylight):
+    for st in sun_states(times, spec.site, spec.daylight, nishita=table):
         if not st.is_day:
             out.append(None)
             continue
         d = st.to_json()
         d["sky"] = sky_settings(st, spec.daylight, spec.site.altitude_m if spec.site else 0.0)
+        d["ground_reflectance"] = ground  # the built ground (None: no ground)
         out.append(d)
     return out
 
@@ -164,7 +212,7 @@ def stage2(spec: RoomSpec, room: dict[str, Any], q: Quality, cache: Path) -> lis
             "atlas_objects": room["atlas_objects"], "sun": room.get("sun")}
     E_all = [emission_key(spec, f["id"]) for f in fixtures]
     S_all = [{k: s[k] for k in ("id", "position", "direction", "disc_radius")} for s in sensors]
-    suns = sun_for_times(spec)
+    suns = sun_for_times(spec, room)
     frame, z_cam = ortho_setup(room, q)
     sensor_p = [{"id": s["id"], "position": s["position"], "direction": s["direction"],
                  "disc_radius": s.get("disc_radius", 0.15)} for s in sensors]
@@ -172,9 +220,10 @@ def stage2(spec: RoomSpec, room: dict[str, Any], q: Quality, cache: Path) -> lis
     common = {"room_name": spec.name}
 
     for f, E in zip(fixtures, E_all):
+        lm = [str(cache / "lightmaps" / f"fixture_{_safe(f['id'])}.exr")]
         tasks.append(_task(f"lightmap.fixture.{f['id']}", "lightmap",
-                           {"G": G, "E": E, "q": _q(q, *_BAKE)},
-                           [str(cache / "lightmaps" / f"fixture_{_safe(f['id'])}.exr")], cache,
+                           {"G": G, "E": E, "q": _q(q, *_BAKE), **_dn(q, "fixture_lightmap")},
+                           lm + _with_denoised(q, "fixture_lightmap", lm), cache,
                            {"room": slim, "fixture_object": f["object"], "fixture_id": f["id"]}, q, **common))
     tasks.append(_task("sensor.fixtures", "sensor_c",
                        {"G": G, "E": E_all, "S": S_all, "frame": frame, "z": z_cam, "q": _q(q, *_SENSOR)},
@@ -196,10 +245,10 @@ def stage2(spec: RoomSpec, room: dict[str, Any], q: Quality, cache: Path) -> lis
         vp["rotation_euler"] = v.get("rotation_euler")
         views.append(vp)
         vdir = cache / "views" / _safe(v["name"])
+        vf = [str(vdir / f"fixture_{_safe(f['id'])}.exr") for f in fixtures]
         tasks.append(_task(f"view.{v['name']}.fixtures", "view_fixtures",
-                           {"G": G, "E": E_all, "view": vp, "q": _q(q, *_VIEW)},
-                           [str(vdir / "fixtures.json")] + [str(vdir / f"fixture_{_safe(f['id'])}.exr")
-                                                            for f in fixtures], cache,
+                           {"G": G, "E": E_all, "view": vp, "q": _q(q, *_VIEW), **_dn(q, "fixture_view")},
+                           [str(vdir / "fixtures.json")] + vf + _with_denoised(q, "fixture_view", vf), cache,
                            {"room": slim, "view": vp}, q, **common))
     # one task per daylight time: its lightmap, ideal-sensor row, views (and D_by_angle),
     # so the sky is set up once per time instead of once per basis image
@@ -209,10 +258,11 @@ def stage2(spec: RoomSpec, room: dict[str, Any], q: Quality, cache: Path) -> lis
         if sun is None:
             continue
         outs = [str(cache / "sensors" / f"time_{i:03d}.npz"), str(cache / "lightmaps" / f"time_{i:03d}.exr")]
-        outs += [str(cache / "views" / _safe(v["name"]) / f"time_{i:03d}.exr") for v in views]
+        vt = [str(cache / "views" / _safe(v["name"]) / f"time_{i:03d}.exr") for v in views]
+        outs += vt + _with_denoised(q, "daylight_lightmap", outs[1:2]) + _with_denoised(q, "daylight_view", vt)
         tasks.append(_task(f"daylight.{i:03d}", "daylight",
                            {"G": G, "S": S_all, "sun": sun, "frame": frame, "z": z_cam, "views": views,
-                            "edges": list(ANGLE_EDGES_DEG), "q": dq},
+                            "edges": list(ANGLE_EDGES_DEG), "q": dq, **_dn(q, "daylight_lightmap", "daylight_view")},
                            outs, cache,
                            {"room": slim, "sensors": sensor_p, "frame": frame, "z_cam": z_cam, "sun": sun,
                             "time_index": i, "views": views, "angle_edges_deg": list(ANGLE_EDGES_DEG)},

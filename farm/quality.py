@@ -39,7 +39,9 @@ class Quality:
     view_scale: float
     view_samples: int
     view_adaptive_threshold: float
-    # light paths
+    # light paths. Diffuse bounces N keep 1 - rho^(N+1) of the interreflected room
+    # average (docs/validation.md): draft 5 -> 98.4 % at rho 0.5 (3 lost 6.3 %; measured
+    # on conference-60 draft tasks, 5 costs the same time within the +-5 % noise)
     max_bounces: int
     diffuse_bounces: int
     daylight_transparent_bounces: int = 4  # glazing panes are Transparent BSDFs
@@ -47,6 +49,10 @@ class Quality:
     margin_px: int = 2
     gutter_px: int = 2
     angles_chunk: int = 10  # sensors per angle task (one persistent Cycles session each)
+    # display bases denoised with OpenImageDenoise (raw kept; sensor transport never): any of
+    # "fixture_lightmap", "daylight_lightmap", "fixture_view", "daylight_view" (all by default:
+    # measured to help at draft; farm/denoise.py, docs/farm.md "Denoising")
+    denoise_display: tuple[str, ...] = ("fixture_lightmap", "daylight_lightmap", "fixture_view", "daylight_view")
 
     def to_json(self) -> dict[str, Any]:
         return asdict(self)
@@ -62,14 +68,14 @@ PRESETS: dict[str, Quality] = {
                      fisheye_px=32, fisheye_samples=32,
                      d_by_angle=False, d_fisheye_px=24, d_fisheye_samples=16,
                      view_scale=0.2, view_samples=12, view_adaptive_threshold=0.1,
-                     max_bounces=4, diffuse_bounces=3),
+                     max_bounces=6, diffuse_bounces=5),
     "preview": Quality("preview", lightmap_px=256, bake_samples=64, bake_adaptive_threshold=0.05,
                        ortho_pixel_m=0.05, sensor_samples=1024, sensor_adaptive_threshold=0.01,
                        daylight_sensor_samples=128,
                        fisheye_px=64, fisheye_samples=128,
                        d_by_angle=True, d_fisheye_px=24, d_fisheye_samples=16,
                        view_scale=0.5, view_samples=24, view_adaptive_threshold=0.05,
-                       max_bounces=6, diffuse_bounces=4),
+                       max_bounces=8, diffuse_bounces=6),
     "final": Quality("final", lightmap_px=1024, bake_samples=256, bake_adaptive_threshold=0.02,
                      ortho_pixel_m=0.025, sensor_samples=4096, sensor_adaptive_threshold=0.005,
                      daylight_sensor_samples=512,

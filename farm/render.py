@@ -7,6 +7,8 @@ This is the thin bpy layer everything else in the farm (and the validation suite
 * :func:`diffuse_material`, :func:`emission_material`, :func:`transparent_material`
 * :func:`mesh_object`, :func:`area_light`, :func:`sun_lamp`, :func:`set_sun`
 * :func:`set_world_black`, :func:`set_world_nishita`, :func:`set_world_uniform`
+* :func:`nishita_irradiance`, :func:`nishita_table` (the Nishita sky's own horizontal
+  irradiance, for its magnitude), :func:`ground_plane` (the diffuse ground outside a room)
 * :func:`ortho_camera`, :func:`fisheye_camera`, :func:`perspective_camera`
 * :func:`set_lightgroups`, :func:`clear_lightgroups`
 * :func:`bake_diffuse` -> (H, W, 3) float array, value = E / pi
@@ -285,6 +287,8 @@ def set_world_nishita(scene: Any, settings: Mapping[str, Any], strength: float =
                       force_link: bool = False, map_resolution: int = 256) -> None:
     """Nishita sky from ``farm.sun.sky_settings`` (sun disc off: the Sun lamp is the sun).
 
+    ``strength`` is the Background strength: a daylight task's ``sky_strength``
+    (``farm/sun.py``), which scales the sky to Perez's diffuse illuminance.
     ``force_link`` replaces whatever drives the Background colour (e.g. a user's HDRI).
     ``map_resolution`` is the World importance map (Cycles' default 1024 costs seconds
     per render; the sky is smooth and portals guide the sampling anyway)."""
@@ -304,6 +308,189 @@ def set_world_nishita(scene: Any, settings: Mapping[str, Any], strength: float =
     bg.inputs["Strength"].default_value = float(strength)
     w.cycles.sampling_method = "MANUAL"
     w.cycles.sample_map_resolution = int(map_resolution)
+
+
+# ---------------------------------------------------------------------------------------
+# the Nishita sky's own horizontal irradiance (for its magnitude; docs/farm.md "Daylight")
+# ---------------------------------------------------------------------------------------
+NISHITA_PANO_PX = (360, 90)  # equirectangular upper hemisphere: 1 deg pixels
+NISHITA_PANO_SAMPLES = 1
+_NISHITA_MEMO: dict[str, Any] = {}
+
+
+def nishita_irradiance(key: Mapping[str, float], elevations_deg: Sequence[float], *,
+                       px: Sequence[int] = NISHITA_PANO_PX, samples: int = NISHITA_PANO_SAMPLES
+                       ) -> list[float]:
+    """``E_N(e)``: luminance-weighted horizontal irradiance (Blender W/m^2, ~lux/683) of
+    the Nishita sky with settings ``key`` (``farm.sun.nishita_key``), Background strength 1,
+    sun disc off, from the upper hemisphere, at each sun elevation (deg).
+
+    One world-only equirectangular render of the upper hemisphere per elevation
+    (``px`` = 360 x 90: 1 deg pixels; BOX filter, fixed seed: deterministic), in a
+    temporary scene (the current scene is left as it is), integrated with the exact
+    cosine weight of each pixel row, ``(sin^2 e1 - sin^2 e0)/2 * dphi``. The sky is smooth
+    on that scale: 360 x 90 at 1 sample agrees with 1440 x 360 at 4 samples within 1e-4.
+    The row weights are symmetric about 45 deg, so the result does not depend on whether
+    the image's first row is the horizon or the zenith. ~0.7 s per elevation."""
+    bpy = _bpy()
+    from .photometry import LUMINANCE_WEIGHTS
+
+    W, H = int(px[0]), int(px[1])
+    tmp = bpy.data.scenes.new("lightloop_nishita_cal")
+    world = bpy.data.worlds.new("lightloop_nishita_cal")
+    cam_data = bpy.data.cameras.new("lightloop_nishita_cal")
+    cam = bpy.data.objects.new("lightloop_nishita_cal", cam_data)
+    out: list[float] = []
+    fd, path = tempfile.mkstemp(suffix=".exr", prefix="lightloop_nishita_")
+    os.close(fd)
+    try:
+        configure_cycles(tmp, samples=int(samples), max_bounces=0, diffuse_bounces=0)
+        tmp.world = world
+        cam_data.type = "PANO"
+        cam_data.panorama_type = "EQUIRECTANGULAR"
+        cam_data.latitude_min, cam_data.latitude_max = 0.0, math.pi / 2
+        cam_data.longitude_min, cam_data.longitude_max = -math.pi, math.pi
+        cam.rotation_euler = (math.pi / 2, 0.0, -math.pi / 2)
+        tmp.collection.objects.link(cam)
+        tmp.camera = cam
+        r = tmp.render
+        r.resolution_x, r.resolution_y, r.resolution_percentage = W, H, 100
+        r.image_settings.file_format = "OPEN_EXR_MULTILAYER"
+        r.image_settings.color_depth = "32"
+        r.use_file_extension = False
+        r.filepath = path
+        e0 = np.arange(H) * (math.pi / 2) / H
+        e1 = (np.arange(H) + 1) * (math.pi / 2) / H
+        weight = (np.sin(e1) ** 2 - np.sin(e0) ** 2) / 2 * (2 * math.pi / W)  # per pixel
+        for el in elevations_deg:
+            settings = {"sky_type": "NISHITA", "sun_disc": False,
+                        "sun_elevation": math.radians(float(el)), "sun_rotation": 0.0,
+                        **{k: float(v) for k, v in key.items()}}
+            set_world_nishita(tmp, settings, strength=1.0)
+            world.cycles.sampling_method = "NONE"  # camera rays only: no importance map
+            res = bpy.ops.render.render(write_still=True, scene=tmp.name)
+            if "FINISHED" not in res:
+                raise RuntimeError(f"Nishita calibration render returned {res}")
+            img = read_multilayer(path)["Combined"].astype(np.float64)
+            if img.shape[:2] != (H, W):
+                raise RuntimeError(f"Nishita calibration render is {img.shape[:2]}, not {(H, W)}")
+            lum = img @ np.asarray(LUMINANCE_WEIGHTS)
+            out.append(float((lum * weight[::-1, None]).sum()))
+    finally:
+        if os.path.exists(path):
+            os.unlink(path)
+        bpy.data.objects.remove(cam)
+        bpy.data.cameras.remove(cam_data)
+        bpy.data.scenes.remove(tmp)
+        bpy.data.worlds.remove(world)
+    return out
+
+
+def _user_cache_dir() -> Path:
+    env = os.environ.get("LIGHTLOOP_CACHE_DIR")
+    if env:
+        return Path(env)
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "lightloop"
+
+
+def nishita_table(key: Mapping[str, float], *, cache_dir: str | os.PathLike | None = None,
+                  use_cache: bool = True) -> Any:
+    """A ``farm.sun.NishitaTable`` for the sky settings ``key``: :func:`nishita_irradiance`
+    at ``farm.sun.NISHITA_NODES_DEG`` (~14 s once), memoised in the process and cached as
+    JSON in ``cache_dir`` (default ``$LIGHTLOOP_CACHE_DIR`` or ``~/.cache/lightloop``) under
+    a name hashing the key, the nodes, the method and the Blender version. A cache that
+    cannot be written is skipped."""
+    import hashlib
+
+    from .sun import NISHITA_METHOD, NISHITA_NODES_DEG, NishitaTable
+
+    bpy = _bpy()
+    key = {k: float(key[k]) for k in sorted(key)}
+    ident = {"key": key, "nodes": list(NISHITA_NODES_DEG), "method": NISHITA_METHOD,
+             "blender": bpy.app.version_string}
+    h = hashlib.sha256(json.dumps(ident, sort_keys=True).encode()).hexdigest()[:20]
+    if use_cache and h in _NISHITA_MEMO:
+        return _NISHITA_MEMO[h]
+    path = Path(cache_dir) if cache_dir is not None else _user_cache_dir()
+    path = path / f"nishita_{h}.json"
+    table = None
+    if use_cache and path.exists():
+        try:
+            d = json.loads(path.read_text(encoding="utf-8"))
+            t = NishitaTable.from_json(d)
+            if t.key == key and list(t.elevations_deg) == list(NISHITA_NODES_DEG) \
+                    and t.method == NISHITA_METHOD and t.blender == bpy.app.version_string:
+                table = t
+        except (OSError, ValueError, KeyError, TypeError):
+            table = None
+    if table is None:
+        vals = nishita_irradiance(key, NISHITA_NODES_DEG)
+        table = NishitaTable(key=key, elevations_deg=tuple(NISHITA_NODES_DEG),
+                             irradiance=tuple(vals), method=NISHITA_METHOD,
+                             blender=bpy.app.version_string)
+        if use_cache:
+            try:
+                from ..controller.bundle import atomic_write_text
+
+                path.parent.mkdir(parents=True, exist_ok=True)
+                atomic_write_text(path, json.dumps(table.to_json(), indent=1) + "\n")
+            except OSError:
+                pass
+    if use_cache:
+        _NISHITA_MEMO[h] = table
+    return table
+
+
+# ---------------------------------------------------------------------------------------
+# the ground outside a room
+# ---------------------------------------------------------------------------------------
+GROUND_RING_HALF_SIZES_M = (50.0, 1000.0, 20000.0)  # square rings around the footprint
+
+
+def ground_ring_polys(footprint: Sequence[float], z: float = 0.0,
+                      half_sizes: Sequence[float] = GROUND_RING_HALF_SIZES_M
+                      ) -> list[list[tuple[float, float, float]]]:
+    """Quads (normal +z) covering the plane ``z`` from the rectangle ``footprint = (x0,
+    y0, x1, y1)`` out to a square of half-size ``half_sizes[-1]`` about its centre, in
+    rings (small triangles near the room keep float32 intersections there precise). Pure.
+
+    From a height ``h`` above it the ground reaches ``atan(h / R)`` below the horizon
+    (``R`` ~ the outer half-size: 0.007 deg for a 2.5 m window head and 20 km)."""
+    x0, y0, x1, y1 = (float(v) for v in footprint)
+    if not (x1 > x0 and y1 > y0):
+        raise ValueError(f"ground_ring_polys: empty footprint {footprint!r}")
+    cx, cy = (x0 + x1) / 2, (y0 + y1) / 2
+    rects = [(x0, y0, x1, y1)]
+    for r in half_sizes:
+        prev = rects[-1]
+        if r <= max(prev[2] - cx, prev[3] - cy):
+            raise ValueError(f"ground_ring_polys: ring half-size {r} m does not enclose the "
+                             "previous ring")
+        rects.append((cx - r, cy - r, cx + r, cy + r))
+    polys = []
+    for (a0, b0, a1, b1), (A0, B0, A1, B1) in zip(rects[:-1], rects[1:]):
+        inner = [(a0, b0), (a1, b0), (a1, b1), (a0, b1)]  # counter-clockwise from above
+        outer = [(A0, B0), (A1, B0), (A1, B1), (A0, B1)]
+        for i in range(4):
+            j = (i + 1) % 4
+            q = [outer[i], outer[j], inner[j], inner[i]]  # counter-clockwise from above
+            polys.append([(x, y, float(z)) for x, y in q])
+    return polys
+
+
+def ground_plane(name: str, footprint: Sequence[float], *, reflectance: float = 0.2,
+                 z: float = 0.0, coll: Any = None,
+                 half_sizes: Sequence[float] = GROUND_RING_HALF_SIZES_M) -> Any:
+    """A grey Lambertian ground of ``reflectance`` around (not under) the ``footprint``
+    at height ``z``, as one mesh (custom property ``lightloop_ground``). It carries no
+    atlas UVs and is never baked; every ray-visibility flag stays on."""
+    bpy = _bpy()
+    mat = diffuse_material(f"{name}_material", (float(reflectance),) * 3)
+    polys = ground_ring_polys(footprint, z, half_sizes)
+    ob = mesh_object(name, polys, [mat], [0] * len(polys), coll or bpy.context.scene.collection)
+    ob["lightloop_ground"] = float(reflectance)
+    return ob
 
 
 def _background(world: Any) -> Any:

@@ -156,7 +156,11 @@ class Daylight:
     air_density: float = 1.0
     dust_density: float = 1.0
     ozone_density: float = 1.0
-    beam_efficacy_lm_per_w: float = 100.0  # luminous efficacy of the direct solar beam
+    # luminous efficacy of the direct beam: None -> Perez et al. (1990) per time
+    # (farm/efficacy.py); a number fixes it (lm/W)
+    beam_efficacy_lm_per_w: float | None = None
+    precipitable_water_cm: float = 1.0  # Solis clear sky and Perez efficacies
+    ground_reflectance: float = 0.2  # the diffuse ground outside the windows (built rooms)
 
 
 @dataclass(frozen=True)
@@ -540,7 +544,8 @@ def parse_room(data: dict[str, Any], source: str = "<memory>") -> RoomSpec:
     dt_ = r.table(data, "", "daylight")
     if dt_:
         r.unknown(dt_, "daylight", {"date", "start", "step_minutes", "count", "air_density",
-                                    "dust_density", "ozone_density", "beam_efficacy_lm_per_w"})
+                                    "dust_density", "ozone_density", "beam_efficacy_lm_per_w",
+                                    "precipitable_water_cm", "ground_reflectance"})
         if site is None:
             raise r.err("daylight", "a daylight schedule needs a [site] (latitude, longitude, "
                         "timezone)")
@@ -562,7 +567,11 @@ def parse_room(data: dict[str, Any], source: str = "<memory>") -> RoomSpec:
                             dust_density=r.num(dt_, "daylight", "dust_density", 1.0, lo=0),
                             ozone_density=r.num(dt_, "daylight", "ozone_density", 1.0, lo=0),
                             beam_efficacy_lm_per_w=r.num(dt_, "daylight", "beam_efficacy_lm_per_w",
-                                                         100.0, lo=0, lo_open=True))
+                                                         None, lo=0, lo_open=True),
+                            precipitable_water_cm=r.num(dt_, "daylight", "precipitable_water_cm",
+                                                        1.0, lo=0, lo_open=True, hi=10.0),
+                            ground_reflectance=r.num(dt_, "daylight", "ground_reflectance", 0.2,
+                                                     lo=0, hi=0.99))
 
     # views ----------------------------------------------------------------------------
     views = []

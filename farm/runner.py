@@ -26,7 +26,7 @@ import tomllib
 from pathlib import Path
 from typing import Any, Callable, TextIO
 
-from .executors import TASK_FN, Executor, default_executor
+from .executors import TASK_FN, Executor, WorkerStartError, default_executor
 from .plan import bundle_key, estimate_seconds, stage1, stage2
 from .quality import Quality, get_quality
 from .roomspec import RoomSpec, load_room
@@ -263,6 +263,8 @@ def bake(room: str | os.PathLike | RoomSpec, out: str | os.PathLike, quality: st
         ran, fails = run_tasks(tasks, ex, retries=retries, stream=stream, label="bake")
         if fails:
             raise FarmError(failure_report(fails))
+    except WorkerStartError as e:
+        raise FarmError(str(e)) from None
     finally:
         if own:
             ex.close()

@@ -48,6 +48,7 @@ if __package__ in (None, ""):  # run as a script by Blender: make the package im
 import numpy as np  # noqa: E402
 
 from ..controller.bundle import atomic_write_bytes, atomic_write_text  # noqa: E402
+from . import denoise as DN  # noqa: E402
 from . import sensors as S  # noqa: E402
 
 DONE_SUFFIX = ".done.json"
@@ -124,7 +125,9 @@ def _set_state(scene: Any, room: dict[str, Any], *, on: list[str] | None, sun: d
         raise RuntimeError("daylight task but the room has no 'lightloop_sun' lamp")
     R.set_sun(sun_ob, room_azimuth_deg=sun["room_azimuth_deg"], elevation_deg=sun["elevation_deg"],
               strength=sun["strength"])
-    R.set_world_nishita(scene, sun["sky"], strength=1.0, force_link=True)
+    if sun.get("sky_strength") is None:  # set by farm.plan from room.json's Nishita table
+        raise RuntimeError("daylight task without a sky_strength: plan it with room.json")
+    R.set_world_nishita(scene, sun["sky"], strength=float(sun["sky_strength"]), force_link=True)
 
 
 def _atlas_objects(scene: Any, room: dict[str, Any]) -> list[Any]:
@@ -142,13 +145,15 @@ def _lightgroup_names(n: int) -> list[str]:
     return [f"g{i:03d}" for i in range(n)]
 
 
-def _render_groups(scene: Any, room: dict[str, Any]) -> tuple[dict[str, np.ndarray], list[str]]:
-    """Render with one light group per fixture; returns passes and the group names."""
+def _render_groups(scene: Any, room: dict[str, Any], q: dict[str, Any] | None = None
+                   ) -> tuple[dict[str, np.ndarray], list[str]]:
+    """Render with one light group per fixture; returns passes and the group names
+    (plus the denoising passes when ``q`` denoises fixture views, see :func:`_render_display`)."""
     from . import render as R
 
     names = _lightgroup_names(len(room["fixtures"]))
     R.set_lightgroups(scene, {g: [scene.objects[f["object"]]] for g, f in zip(names, room["fixtures"])})
-    passes = R.render_passes(scene)
+    passes = _render_display(scene, q, "fixture_view") if q is not None else R.render_passes(scene)
     missing = [g for g in names if f"Combined_{g}" not in passes]
     if missing:
         raise RuntimeError(f"light-group passes missing from the render: {missing[:5]}")
@@ -184,7 +189,7 @@ def task_scan(task: dict[str, Any]) -> dict[str, Any]:
 
     p = task["params"]
     desc = scan_user_blend(p["source_blend"], task["outputs"][0], lightmap_px=p["lightmap_px"],
-                           name=p["name"])
+                           name=p["name"], sky=p.get("sky"))
     atomic_write_text(task["outputs"][1], json.dumps(desc, indent=1) + "\n")
     return {"fixtures": len(desc["fixtures"]), "sensors": len(desc["sensors"])}
 
@@ -199,16 +204,63 @@ def task_lightmap(task: dict[str, Any]) -> dict[str, Any]:
     _configure(scene, task, samples=q["bake_samples"], threshold=q["bake_adaptive_threshold"], daylight=False)
     _set_state(scene, room, on=[p["fixture_object"]], sun=None)
     R.clear_lightgroups(scene)
-    img = _bake(scene, room, q)
-    R.write_exr(task["outputs"][0], img, _lightmap_meta(task, q, {"fixture": p.get("fixture_id", "")}))
+    img, proxy = _bake(scene, room, q)
+    _write_lightmap(task, q, "fixture_lightmap", task["outputs"][0], img, proxy,
+                    {"fixture": p.get("fixture_id", "")})
     return {"mean": float(img.mean()), "max": float(img.max())}
 
 
-def _bake(scene: Any, room: dict[str, Any], q: dict[str, Any]) -> np.ndarray:
+def _bake(scene: Any, room: dict[str, Any], q: dict[str, Any]) -> tuple[np.ndarray, Any]:
+    """(baked atlas, the joined bake proxy object)."""
     from . import render as R
 
     proxy = R.join_copies(scene, _atlas_objects(scene, room))
-    return R.bake_diffuse(scene, [proxy], q["lightmap_px"], margin=q["margin_px"])
+    return R.bake_diffuse(scene, [proxy], q["lightmap_px"], margin=q["margin_px"]), proxy
+
+
+# ---- display-basis writers: the raw basis always, its denoised copy when the quality asks
+def _write_lightmap(task: dict[str, Any], q: dict[str, Any], kind: str, out: str, img: np.ndarray,
+                    proxy: Any, extra: dict[str, Any]) -> None:
+    from . import render as R
+
+    meta = _lightmap_meta(task, q, extra)
+    R.write_exr(out, img, {**meta, "denoised": False})
+    if DN.should_denoise(q, kind):
+        den = DN.denoise_lightmap(img, proxy, margin=q["margin_px"])
+        R.write_exr(DN.denoised_path(out), den, {**meta, **DN.denoised_meta(out)})
+
+
+def _render_display(scene: Any, q: dict[str, Any], kind: str) -> dict[str, np.ndarray]:
+    """``render.render_passes``; when ``q`` denoises ``kind``, with Cycles' denoising passes
+    too (``"Denoising Albedo"``, ``"Denoising Normal"``). Those extra passes do not change
+    any other pass (checked bit for bit in tests/farm/test_denoise.py)."""
+    import tempfile
+
+    from . import render as R
+
+    if not DN.should_denoise(q, kind):
+        return R.render_passes(scene)
+    vl = scene.view_layers[0]
+    vl.cycles.denoising_store_passes = True
+    fd, tmp = tempfile.mkstemp(suffix=".exr", prefix="lightloop_view_")
+    os.close(fd)
+    try:
+        passes = R.render_passes(scene, keep=tmp)
+        passes["Denoising Albedo"], passes["Denoising Normal"] = DN.read_denoising_passes(tmp)
+    finally:
+        vl.cycles.denoising_store_passes = False
+        os.unlink(tmp)
+    return passes
+
+
+def _write_view(q: dict[str, Any], kind: str, out: str, passes: dict[str, np.ndarray], key: str,
+                meta: dict[str, Any]) -> None:
+    from . import render as R
+
+    R.write_exr(out, passes[key], {**meta, "denoised": False})
+    if DN.should_denoise(q, kind):
+        den = DN.denoise_view(passes[key], passes["Denoising Albedo"], passes["Denoising Normal"])
+        R.write_exr(DN.denoised_path(out), den, {**meta, **DN.denoised_meta(out)})
 
 
 def _lightmap_meta(task: dict[str, Any], q: dict[str, Any], extra: dict[str, Any]) -> dict[str, Any]:
@@ -315,10 +367,12 @@ def task_view_fixtures(task: dict[str, Any]) -> dict[str, Any]:
     _configure(scene, task, samples=q["view_samples"], threshold=0.0, daylight=False)  # light groups
     _set_state(scene, room, on=[f["object"] for f in room["fixtures"]], sun=None)
     w, h = _view_setup(scene, p["view"], q)
-    passes, names = _render_groups(scene, room)
+    passes, names = _render_groups(scene, room, q)
     # outputs[0] is a small index file (the sidecar anchor); then one EXR per fixture
-    for f, g, out in zip(room["fixtures"], names, task["outputs"][1:]):
-        R.write_exr(out, passes[f"Combined_{g}"], _meta(task, {
+    # (then their denoised copies, written beside each by _write_view)
+    n = len(room["fixtures"])
+    for f, g, out in zip(room["fixtures"], names, task["outputs"][1:1 + n]):
+        _write_view(q, "fixture_view", out, passes, f"Combined_{g}", _meta(task, {
             "fixture": f["id"], "view": p["view"]["name"], "value": "radiance W/m^2/sr",
             "radiance_to_nits": RAW_TO_LUX}))
     atomic_write_text(task["outputs"][0], json.dumps({"resolution": [w, h], "fixtures": [
@@ -357,18 +411,21 @@ def task_daylight(task: dict[str, Any]) -> dict[str, Any]:
         arrays["d_by_angle"] = Db
     save_npz(task["outputs"][0], **arrays)
     meta_sun = {"time": sun["time"], "sun_azimuth_deg": sun["azimuth_deg"],
-                "sun_elevation_deg": sun["elevation_deg"], "sun_strength": sun["strength"]}
-    for v, out in zip(p["views"], task["outputs"][2:]):
+                "sun_elevation_deg": sun["elevation_deg"], "sun_strength": sun["strength"],
+                "sky_strength": sun["sky_strength"],
+                "beam_efficacy_lm_per_w": sun.get("beam_efficacy_lm_per_w"),
+                "diffuse_illuminance_lux": sun.get("diffuse_illuminance_lux")}
+    for v, out in zip(p["views"], task["outputs"][2:2 + len(p["views"])]):
         scene.cycles.samples = int(q["view_samples"])
         scene.cycles.use_adaptive_sampling = q["view_adaptive_threshold"] > 0
         if q["view_adaptive_threshold"] > 0:
             scene.cycles.adaptive_threshold = q["view_adaptive_threshold"]
         _view_setup(scene, v, q)
-        R.write_exr(out, R.render_passes(scene)["Combined"], _meta(task, {
+        _write_view(q, "daylight_view", out, _render_display(scene, q, "daylight_view"), "Combined", _meta(task, {
             "view": v["name"], "value": "radiance W/m^2/sr", "radiance_to_nits": RAW_TO_LUX, **meta_sun}))
     _configure(scene, task, samples=q["bake_samples"], threshold=q["bake_adaptive_threshold"], daylight=True)
-    lm = _bake(scene, room, q)
-    R.write_exr(task["outputs"][1], lm, _lightmap_meta(task, q, meta_sun))
+    lm, proxy = _bake(scene, room, q)
+    _write_lightmap(task, q, "daylight_lightmap", task["outputs"][1], lm, proxy, meta_sun)
     return {"max_d": float(d.max()), "lightmap_mean": float(lm.mean())}
 
 

@@ -1,33 +1,45 @@
-"""Case 4: daylight through a window at two sun positions -- sun patch and sky part.
+"""Case 4: daylight through a window at two sun positions -- sun patch, sky and ground.
 
 A 4 x 5 x 2.7 m room with a 2 x 1.2 m open window in its east wall (sill 0.6 m), at
-Troy, NY (the paper's site) on 1 June 2013, 07:00 and 09:00 EDT. There is no ground
-plane (the farm models none): below the horizon both renderers see the sky model's own
-lower hemisphere -- Nishita's is not black (it is brightest just below the horizon), and
-for Perez it is gendaylit's ground glow. Only *direct* light is compared here (a Cycles
-bake with 0 bounces; Radiance ``-ab 0`` for the sun, ``-ab 1`` with no interreflection for
-the sky) -- interreflection is case 3's subject. Under test from the farm: ``sun_states``
-(position and strength), ``set_sun``, ``sky_settings`` + ``set_world_nishita``, ``portal``
-and the glazing ``transparent_material``.
+Troy, NY (the paper's site) on 1 June 2013, 07:00 and 09:00 EDT, with precipitable water
+``W = 2`` cm (the value Radiance's gendaylit 2.5 fixes, so the farm's Perez efficacies
+and gendaylit's are the same model with the same inputs). Under test from the farm:
+``sun_states`` (position, Perez beam efficacy, the sky's target and strength from the
+measured ``nishita_table``), ``set_sun``, ``sky_settings`` + ``set_world_nishita``,
+``portal``, the glazing ``transparent_material`` and the ``ground_plane``.
 
 Sun patch: floor points inside the sunlit patch (window projected along the sun
 direction) against ``E = 683 S sin(el)``, for Cycles and for Radiance's ``gendaylit`` sun
 given the same direct-normal illuminance (``-L``). A wrong azimuth or elevation moves the
-patch off the points and fails by ~100 %.
+patch off the points and fails by ~100 %. Only *direct* light there (a Cycles bake with 0
+bounces; Radiance ``-ab 0``).
 
-Sky part, three comparisons:
+Magnitudes, asserted against gendaylit (which in ``-ang`` mode computes Perez's sky
+brightness for day 0; we scale its DNI and DHI inputs by ``E0(0)/E0(day)``, which leaves
+epsilon unchanged and makes its Delta the one of 1 June):
+
+1. *Beam efficacy*: the farm's direct-normal illuminance ``683 S`` against gendaylit's
+   ``K_b DNI`` (4-digit print precision);
+2. *Sky magnitude*: the farm's scaled Nishita sky on a horizontal roof probe (a Cycles
+   bake) against gendaylit's diffuse illuminance ``K_d DHI`` for the Solis DHI.
+
+Sky part (no ground, no interreflection: Cycles 0 bounces, Radiance ``-ab 1``):
 
 1. *Our sky in Radiance*: the farm's Nishita sky, rendered to an equirectangular map and
    handed to Radiance as a ``brightdata`` sky: same sky, two renderers -> tight tolerance.
-   This checks the window transport, the portal and the sky's orientation.
-2. *Nishita vs Perez (distribution)*: Radiance ``gendaylit`` with its diffuse horizontal
-   illuminance set equal to Nishita's own -- reported, with a loose physical sanity bound.
-3. *Nishita vs Perez (magnitude)*: Nishita's horizontal sky illuminance against the clear
-   sky the farm's sun strength comes from (pvlib simplified Solis DHI, with Perez's
-   diffuse efficacy via gendaylit) -- reported.
+   This checks the window transport, the portal and the sky's orientation. Below the
+   horizon both see Nishita's own lower hemisphere (brightest just below the horizon).
+2. *Nishita vs Perez (distribution)*: Radiance ``gendaylit`` (with its ground glow) with
+   its diffuse horizontal illuminance set equal to Nishita's own -- reported, with a loose
+   physical sanity bound.
 
-Also reported: the farm's fixed beam efficacy (``beam_efficacy_lm_per_w``) against Perez's,
-and the sky's own sun disc direction (``sun_rotation``) located in the rendered map.
+Ground part: the farm's ground (reflectance 0.2, 20 km) outside the same room, whose
+inside is now black so that only the ground reflects (Cycles 1 bounce): the probes facing
+the window without and with the ground (reported: the effect), with the ground against
+the same bake without the portal (asserted: the portal stays unbiased with the ground),
+and against Perez with its ground glow (reported).
+
+Also reported: the sky's own sun disc direction (``sun_rotation``) located in the map.
 """
 
 from __future__ import annotations
@@ -72,6 +84,14 @@ PEREZ_SANITY = 1.0        # Nishita/Perez same-DHI ratio must lie within a facto
 PEREZ_SANITY_PROBES = ("floor 1 m from the window", "floor mid-room",
                        "outside: horizontal (roof)", "outside: vertical facing east")
 # ... where the upper sky dominates; near-horizon and lower-hemisphere views are reported
+W_CM = 2.0                # precipitable water: gendaylit 2.5's fixed value (see above)
+DAYLIGHT = SimpleNamespace(air_density=1.0, dust_density=1.0, ozone_density=1.0,
+                           beam_efficacy_lm_per_w=None, precipitable_water_cm=W_CM)
+GROUND_RHO = 0.2
+GROUND_PROBES = ("west wall facing the window", "outside: vertical facing east")
+TOL_GENDAYLIT = 0.002     # gendaylit prints 4 significant digits (ratios of two: ~1e-3)
+ALLOWANCE_MAGNITUDE = 0.002  # print precision + the Nishita table's interpolation (0.04 %)
+FINAL_TOL_MAGNITUDE = 0.01
 
 
 def _site():
@@ -117,10 +137,11 @@ def sun_patch_points(s: np.ndarray, margin: float = 0.25) -> list[np.ndarray]:
     return [p for p in pts if margin < p[0] < X - margin and margin < p[1] < Y - margin]
 
 
-def radiance_room(sky: str = "") -> str:
+def radiance_room(sky: str = "", rho: float = RHO) -> str:
+    """The room's faces (reflectance ``rho``) plus ``sky``."""
     from . import radiance as R
 
-    s = R.material_plastic("grey", RHO)
+    s = R.material_plastic("grey", rho)
     for name, c, U, V in _faces():
         s += R.polygon("grey", name, R.rectangle_verts(c, U, V))
     return s + sky
@@ -134,16 +155,21 @@ def _probe_frame(normal):
 
 
 def _build_cycles(q, seed, probes, *, sun_state=None, sky=None, samples=None,
-                  glazing: float | None = None, transparent_bounces: int = 0):
-    """The room (plain geometry), bake probes at ``probes`` (label,
-    centre, normal), and a farm Sun lamp and/or the farm's Nishita sky with a portal."""
+                  glazing: float | None = None, transparent_bounces: int = 0,
+                  sky_strength: float = 1.0, ground: float | None = None, portal: bool = True,
+                  rho: float = RHO, bounces: int = 0):
+    """The room (plain geometry of reflectance ``rho``), bake probes at ``probes`` (label,
+    centre, normal), a farm Sun lamp and/or the farm's Nishita sky (Background strength
+    ``sky_strength``) with a portal, and optionally the farm's ground (reflectance)."""
     from . import ours, scenes as S
 
     sc = S.reset()
-    S.Sampling(samples=samples or q["samples"], max_bounces=0, seed=seed,
+    S.Sampling(samples=samples or q["samples"], max_bounces=bounces, seed=seed,
                transparent_max_bounces=transparent_bounces).apply(sc)
     for name, c, U, V in _faces():
-        S.add_plane(name, c, U, V, rho=RHO, bake=False)
+        S.add_plane(name, c, U, V, rho=rho, bake=False)
+    if ground is not None:
+        ours.ground_plane("ground", (0.0, 0.0, ROOM[0], ROOM[1]), reflectance=ground)
     if glazing is not None:   # a pane in the opening with the farm's glazing material
         X = ROOM[0]
         (y0, y1), (z0, z1) = WINDOW["y"], WINDOW["z"]
@@ -157,7 +183,8 @@ def _build_cycles(q, seed, probes, *, sun_state=None, sky=None, samples=None,
     if sun_state is not None:
         ours.set_sun_state(ours.sun_lamp(), sun_state)
     if sky is not None:
-        ours.set_world_nishita(sc, sky)
+        ours.set_world_nishita(sc, sky, strength=sky_strength)
+    if sky is not None and portal:
         # a portal over the window (the farm's default for windows), facing into the room
         X = ROOM[0]
         (y0, y1), (z0, z1) = WINDOW["y"], WINDOW["z"]
@@ -188,11 +215,41 @@ def _lux(plane):
 
 
 def solis(el_deg: float) -> tuple[float, float]:
-    """(DNI, DHI) W/m^2 of pvlib's simplified Solis clear sky (the farm's source)."""
+    """(DNI, DHI) W/m^2 of pvlib's simplified Solis clear sky (the farm's source) at this
+    case's precipitable water."""
     import pvlib
 
-    cs = pvlib.clearsky.simplified_solis(np.array([el_deg]))
+    cs = pvlib.clearsky.simplified_solis(np.array([el_deg]), precipitable_water=W_CM)
     return float(np.asarray(cs["dni"])[0]), float(np.asarray(cs["dhi"])[0])
+
+
+def gendaylit_efficacy(el_deg: float, dni: float, dhi: float, day_of_year: int
+                       ) -> tuple[float, float]:
+    """(K_b, K_d) lm/W by Radiance's gendaylit for this DNI/DHI (W/m^2) on ``day_of_year``.
+
+    gendaylit's ``-ang`` mode takes I0 of day 0 for Perez's Delta; scaling both inputs by
+    ``k = E0(0)/E0(day)`` (pvlib's Spencer series) keeps epsilon and gives the day's Delta.
+    The efficacies are ratios of its lumen (``-O 2``) and solar-watt (``-O 1``) sun and sky
+    normalisations (independent of the input scale)."""
+    import subprocess as sp
+
+    import pvlib
+
+    from . import radiance as R
+
+    e0 = np.asarray(pvlib.irradiance.get_extra_radiation(np.array([day_of_year, 365]),
+                                                         solar_constant=1.0, method="spencer"))
+    k = float(e0[1] / e0[0])   # day 0 and day 365 are the same day of Spencer's series
+    vals = {}
+    for out in (1, 2):
+        txt = sp.run([str(R._pr().BINPATH / "gendaylit"), "-ang", f"{el_deg:.6f}", "0", "-W",
+                      f"{k * dni:.6f}", f"{k * dhi:.6f}", "-O", str(out)], check=True,
+                      stdout=sp.PIPE, stderr=sp.PIPE).stdout.decode()
+        toks = " ".join(ln for ln in txt.splitlines() if not ln.lstrip().startswith("#")).split()
+        sun = float(toks[toks.index("solar") + 5])
+        j = toks.index("skyfunc")
+        vals[out] = (sun, float(toks[toks.index("10", j) + 1]))
+    return vals[2][0] / vals[1][0], vals[2][1] / vals[1][1]
 
 
 def _probe_value(plane, lux):
@@ -210,17 +267,22 @@ def run(quality: str = "draft", seed: int = 0) -> CaseResult:
 
     q = QUALITY[quality]
     t0 = time.perf_counter()
-    res = CaseResult("daylight", "Daylight through a window: sun patch and sky (Nishita, Perez)",
-                     quality)
+    res = CaseResult("daylight", "Daylight through a window: sun patch, sky (Nishita, Perez), "
+                     "ground", quality)
     timing = {"cycles_bake_s": 0.0, "sky_map_s": 0.0, "radiance_s": 0.0}
     tm = S.BakeTiming()
     rng = np.random.default_rng(seed)
-    states = ours.sun_states(TIMES, _site())
+    t1 = time.perf_counter()
+    table = ours.nishita_table(ours.nishita_key(DAYLIGHT, 0.0))   # cached after the first run
+    timing["nishita_table_s"] = time.perf_counter() - t1
+    states = ours.sun_states(TIMES, _site(), DAYLIGHT, nishita=table)
     for st in states:
         hh = st.time[11:16]
         s = np.asarray(st.direction)
         e_n = float(cf.lux_from_irradiance(st.strength))
         dni, dhi = solis(st.elevation_deg)
+        doy = _dt.datetime.fromisoformat(st.time).timetuple().tm_yday
+        k_b, k_d = gendaylit_efficacy(st.elevation_deg, dni, dhi, doy)
 
         # ------------------------------------------------------------ sun patch
         pts = sun_patch_points(s, margin=0.25)
@@ -273,19 +335,16 @@ def run(quality: str = "draft", seed: int = 0) -> CaseResult:
                 res.rows.append(Row(f"{hh} same, transparent bounces 0 (glazing blocks the sun)",
                                     val, ref_g, float("nan"), "lux", mode="info",
                                     ref_name="tau 683 S sin(el)", tol_how="reported"))
-        # the farm's beam efficacy against Perez's, for the same clear-sky DNI
-        rad, ang = R.parse_gendaylit_sun(R.gendaylit_sky(
-            sun_az_deg=st.room_azimuth_deg, sun_el_deg=st.elevation_deg, dni=dni, dhi=dhi))
-        omega = 2 * math.pi * (1 - math.cos(math.radians(ang / 2)))
-        e_n_perez = 179.0 * rad * omega
-        res.rows.append(Row(f"{hh} direct normal illuminance: farm (K {e_n / dni:.0f} lm/W) "
-                            f"/ Perez (K {e_n_perez / dni:.0f} lm/W)", e_n, e_n_perez,
-                            float("nan"), "lux", mode="info", ref_name="gendaylit -W",
-                            tol_how="reported"))
+        # the farm's beam efficacy (Perez 1990, farm/efficacy.py) against gendaylit's
+        tol, how = tolerance(quality, final=TOL_GENDAYLIT, sigma=0.0, allowance=TOL_GENDAYLIT)
+        res.rows.append(Row(f"{hh} direct normal illuminance: farm (K_b {e_n / dni:.2f} lm/W) "
+                            f"/ gendaylit (K_b {k_b:.2f} lm/W)", e_n, k_b * dni, tol, "lux",
+                            ref_name="gendaylit -W", tol_how=how + " (4-digit print)"))
 
         # ------------------------------------------------------------ sky
-        sky = ours.sky_settings(st)
-        sc, planes = _build_cycles(q, seed + 7, SKY_PROBES, sky=sky)
+        sky = ours.sky_settings(st, DAYLIGHT)
+        k_sky = float(st.sky_strength)
+        sc, planes = _build_cycles(q, seed + 7, SKY_PROBES, sky=sky, sky_strength=k_sky)
         S.bake_planes([p for _, p in planes], timing=tm)
         t1 = time.perf_counter()
         W, H = q["pano"]
@@ -294,10 +353,10 @@ def run(quality: str = "draft", seed: int = 0) -> CaseResult:
         phi, el = math.atan2(s[1], s[0]), math.radians(st.elevation_deg)
         w = math.radians(3.0)
         lon, lat = (-phi - w / 2, -phi + w / 2), (el - w / 2, el + w / 2)
-        ours.set_world_nishita(sc, dict(sky, sun_disc=True))
+        ours.set_world_nishita(sc, dict(sky, sun_disc=True), strength=k_sky)
         zoom = S.render_world_equirect(150, 150, samples=16, check_markers=False,
                                        lon=lon, lat=lat) @ np.asarray(LUM)
-        ours.set_world_nishita(sc, sky)
+        ours.set_world_nishita(sc, sky, strength=k_sky)
         timing["sky_map_s"] += time.perf_counter() - t1
         zg = S.equirect_directions(150, 150, lon, lat)
         ring = np.concatenate([zoom[0], zoom[-1], zoom[:, 0], zoom[:, -1]])
@@ -349,16 +408,69 @@ def run(quality: str = "draft", seed: int = 0) -> CaseResult:
                                 ref_name="gendaylit -L",
                                 tol_how=("sanity bound on a model difference" if sane
                                          else "reported (horizon / ground: models differ)")))
-        # magnitude against the clear sky the farm's DNI comes from
+        # magnitude: the farm's scaled sky against Perez's diffuse illuminance (gendaylit)
+        sig_roof = _probe_value(roof, _lux(roof))[1]
+        tol, how = tolerance(quality, final=FINAL_TOL_MAGNITUDE, sigma=sig_roof,
+                             allowance=ALLOWANCE_MAGNITUDE, cap=0.05)
+        res.rows.append(Row(f"{hh} horizontal sky illuminance: farm Nishita (strength "
+                            f"{k_sky:.3f}) / Perez K_d {k_d:.1f} lm/W x Solis DHI {dhi:.0f} W/m2",
+                            e_h_nishita, k_d * dhi, tol, "lux", sigma=sig_roof,
+                            ref_name="gendaylit -W", tol_how=how))
         rh = R.irradiance(radiance_room(perez_solis), np.array([[2.0, 2.5, 2.8]]),
                           np.array([[0.0, 0.0, 1.0]]), params=prm, ab=1, repeats=4)
-        res.rows.append(Row(f"{hh} horizontal sky illuminance: Nishita / Perez from Solis "
-                            f"DHI {dhi:.0f} W/m2", e_h_nishita, float(rh.mean[0]) * 179.0,
-                            float("nan"), "lux", mode="info", ref_name="gendaylit -W",
-                            tol_how="reported"))
+        res.rows.append(Row(f"{hh} horizontal sky illuminance: farm Nishita / gendaylit's sky "
+                            "rendered (day 0, its 145-point normalisation)", e_h_nishita,
+                            float(rh.mean[0]) * 179.0, float("nan"), "lux", mode="info",
+                            ref_name="gendaylit -W + rtrace", tol_how="reported"))
+
+        # ------------------------------------------------------------ ground
+        # the inside is black: only the ground reflects (1 bounce); sun and sky both on.
+        # The portal check bakes the probe facing the window again without the portal (4x
+        # the samples: without it the sky through the window is sampled poorly)
+        gp = [pr for pr in SKY_PROBES if pr[0] in GROUND_PROBES]
+        vals = {}
+        for tag, kw in (("none", dict(probes=gp, samples=q["samples"])),
+                        ("ground", dict(probes=gp, ground=GROUND_RHO, samples=q["samples"])),
+                        ("no portal", dict(probes=gp[:1], ground=GROUND_RHO, portal=False,
+                                           samples=4 * q["samples"]))):
+            probes_ = kw.pop("probes")
+            sc, gpl_ = _build_cycles(q, seed + 11, probes_, sun_state=st, sky=sky,
+                                     sky_strength=k_sky, rho=0.0, bounces=1, **kw)
+            S.bake_planes([p for _, p in gpl_], timing=tm)
+            vals[tag] = {lab: _probe_value(pl, _lux(pl))[:2] for lab, pl in gpl_}
+            if tag == "none":
+                gpl = gpl_
+        perez_g = radiance_room(R.gendaylit_sky(
+            sun_az_deg=st.room_azimuth_deg, sun_el_deg=st.elevation_deg, dni=e_n,
+            dhi=e_h_nishita, photometric=True, ground=True), rho=0.0)
+        for label, plane in gpl:
+            (v0, s0), (v1, s1) = vals["none"][label], vals["ground"][label]
+            res.rows.append(Row(f"{hh} ground, {label}: with / without the ground "
+                                f"(rho {GROUND_RHO}, Cycles)", v1, v0, float("nan"), "lux",
+                                mode="info", sigma=math.hypot(s0, s1), ref_name="no ground",
+                                tol_how="reported (the effect of the ground)"))
+            if label in vals["no portal"]:
+                v2, s2 = vals["no portal"][label]
+                sig = math.hypot(s1, s2)
+                tol, how = tolerance(quality, final=FINAL_TOL_SKY, sigma=sig,
+                                     allowance=0.0, cap=0.08)
+                res.rows.append(Row(f"{hh} ground, {label}: portal / no portal", v1, v2, tol,
+                                    "lux", sigma=sig, ref_name="Cycles, no portal",
+                                    tol_how=how))
+            okm = plane.diagonal_distance() >= 1.0
+            xyz, nrm, grp = _texel_points(plane, okm, q["repeats"], rng)
+            rp = R.irradiance(perez_g, xyz, nrm, params=prm, ab=1, groups=grp)
+            timing["radiance_s"] += rp.seconds
+            r_per, se_per = _stratified(rp, 179.0)
+            res.rows.append(Row(f"{hh} ground, {label}: Nishita + ground / Perez + ground glow",
+                                v1, r_per, float("nan"), "lux", mode="info",
+                                sigma=math.hypot(s1, se_per / r_per), ref_name="gendaylit -L",
+                                tol_how="reported (model difference)"))
     timing["cycles_bake_s"] = tm.seconds
     res.timings = timing
     res.settings = dict(q, site=f"{LAT}, {LON}", times=[t.isoformat() for t in TIMES],
+                        precipitable_water_cm=W_CM, ground_reflectance=GROUND_RHO,
+                        sky_strength=[round(float(x.sky_strength), 4) for x in states],
                         room_m=ROOM, window=WINDOW, probe_m=PROBE_SIZE, texels=tm.texels,
                         sun=[(round(s.azimuth_deg, 3), round(s.elevation_deg, 3),
                               round(s.strength, 3)) for s in states])

@@ -132,7 +132,9 @@ def run(quality: str = "draft", seed: int = 0) -> CaseResult:
                             TOL_DEG, "deg", mode="abs", ref_name="pvlib SPA",
                             tol_how="issue 6"))
         wrong = sum(s.is_day != bool(e > 0) for s, e in zip(states, el))
-        wrong_sun = sum((s.strength > 0) != s.is_day for s in states)
+        # lamp on at night (a day with strength 0 is legitimate: Perez's beam efficacy
+        # falls to 0 within ~1 deg of the horizon)
+        wrong_sun = sum(s.strength > 0 and not s.is_day for s in states)
         res.rows.append(Row(f"{name}: day flag != (apparent elevation > 0), lamp on at night",
                             float(wrong + wrong_sun), 0.0, 0.0, "times", mode="abs",
                             ref_name="pvlib SPA", tol_how="exact"))

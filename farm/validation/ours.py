@@ -25,6 +25,7 @@ sun_lamp_euler = _sun.sun_lamp_euler   # (room azimuth, elevation) -> Euler XYZ 
 sun_vector = _sun.sun_vector           # (azimuth, elevation, north) -> unit vector to sun
 sky_settings = _sun.sky_settings       # SunState -> Nishita node settings
 clear_sky_dni = _sun.clear_sky_dni
+nishita_key = _sun.nishita_key         # (daylight, altitude) -> the Nishita table's key
 NIGHT_ELEVATION_DEG = _sun.NIGHT_ELEVATION_DEG
 
 
@@ -57,3 +58,13 @@ def portal(name, **kw):
 
 def transparent_material(name, transmittance):
     return _render().transparent_material(name, transmittance)
+
+
+def nishita_table(key):
+    """``farm.render.nishita_table``: the sky's own horizontal irradiance over elevation."""
+    return _render().nishita_table(key)
+
+
+def ground_plane(name, footprint, **kw):
+    """``farm.render.ground_plane``: the farm's diffuse ground around a room."""
+    return _render().ground_plane(name, footprint, **kw)

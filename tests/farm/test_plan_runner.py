@@ -16,8 +16,13 @@ from lightloop.farm.runner import failure_report, is_done, run_tasks
 
 
 def fake_room(spec):
-    """What build.describe_scene reports for a spec room (object name = id)."""
-    return {"name": spec.name,
+    """What build.describe_scene reports for a spec room (object name = id), with a
+    made-up Nishita table (build.py measures the real one)."""
+    from lightloop.farm.sun import NISHITA_NODES_DEG, NishitaTable, nishita_key
+
+    nishita = NishitaTable(key=nishita_key(spec.daylight, 0.0), elevations_deg=NISHITA_NODES_DEG,
+                           irradiance=tuple(1.0 + e / 10 for e in NISHITA_NODES_DEG)).to_json()
+    return {"name": spec.name, "nishita": nishita,
             "fixtures": [{"id": f.id, "object": f.id, "position": list(f.position), "size": list(f.size),
                           "kind": f.kind, "power_w": list(f.power_w)} for f in spec.fixtures],
             "sensors": [{"id": s.id, "object": s.id, "position": list(s.position),
