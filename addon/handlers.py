@@ -158,7 +158,8 @@ def on_load(*_args):
         if getattr(scene, "lightloop", None) and scene.lightloop.preview_active:
             try:   # the stack and daylight images are not saved with the file: refill them
                 bundle = runtime.get_bundle(scene)
-                preview.build_stack_image(bundle, preview.lightmap_info(bundle), force=True)
+                preview.build_stack_image(bundle, preview.lightmap_info(
+                    bundle, scene.lightloop.preview_denoised), force=True)
             except Exception as e:
                 _report_error(scene, e)
             on_frame_change(scene)

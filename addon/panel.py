@@ -35,6 +35,7 @@ class VIEW3D_PT_lightloop(_Base, bpy.types.Panel):
         row.operator("lightloop.preview_lightmaps", icon="SHADING_TEXTURE",
                      depress=p.preview_active,
                      text="Preview on" if p.preview_active else "Lightmap Preview")
+        row.prop(p, "preview_denoised", text="Denoised")
         row = layout.row(align=True)
         row.operator("lightloop.bake", icon="RENDER_STILL")
         row.operator("lightloop.export_report", icon="EXPORT")

@@ -26,6 +26,7 @@ from pathlib import Path
 import bpy
 import numpy as np
 
+from ..controller.bundle import display_set
 from . import logic, plans
 from .logic import AddonError
 
@@ -37,37 +38,43 @@ RAY_FLAGS = ("visible_diffuse", "visible_glossy", "visible_transmission", "visib
 # ---------------------------------------------------------------------------------------
 # the bundle's lightmaps
 # ---------------------------------------------------------------------------------------
-def lightmap_info(bundle) -> dict:
-    """The manifest's ``lightmaps`` entry with absolute paths; clear errors when unusable."""
+def lightmap_info(bundle, denoised: bool = True) -> dict:
+    """The manifest's ``lightmaps`` entry with absolute paths; clear errors when unusable.
+
+    With ``denoised`` the farm's OpenImageDenoise display copies are shown where the bake
+    wrote them (``controller.bundle.display_set``; ``"denoised"`` in the result says whether
+    any was used). The preview is for the eye; the controller never reads these images.
+    """
     where = f"{bundle.path}/manifest.json" if bundle.path else "bundle manifest"
     lm = bundle.extra.get("lightmaps")
     if not isinstance(lm, dict):
         raise AddonError(f"{where}: field 'lightmaps' is missing: this bundle has no baked "
                          "lightmaps; bake them with 'lightloop bake' (the Bake button)")
     root = Path(bundle.path) if bundle.path else Path(".")
-    fixtures = lm.get("fixtures")
-    if not isinstance(fixtures, dict) or not fixtures:
+    if not isinstance(lm.get("fixtures"), dict) or not lm["fixtures"]:
         raise AddonError(f"{where}: field 'lightmaps.fixtures' must map fixture ids to EXR files")
     uv = lm.get("uv_map")
     if not isinstance(uv, str) or not uv:
         raise AddonError(f"{where}: field 'lightmaps.uv_map' must name the lightmap UV map")
+    fixtures, time_rels, used = display_set(lm, denoised)
     fx = {}
     for fid, rel in fixtures.items():
-        p = root / str(rel)
+        p = root / rel
         if not p.is_file():
             raise AddonError(f"{where}: field 'lightmaps.fixtures.{fid}': file {p} is missing; "
                              "re-run the bake (it resumes and writes only what is missing)")
-        fx[str(fid)] = str(p)
+        fx[fid] = str(p)
     times = []
-    for i, rel in enumerate(lm.get("times") or []):
+    for i, rel in enumerate(time_rels):
         if rel:
-            p = root / str(rel)
+            p = root / rel
             if not p.is_file():
                 raise AddonError(f"{where}: field 'lightmaps.times[{i}]': file {p} is missing")
             times.append(str(p))
         else:
             times.append("")
-    return {"uv_map": uv, "fixtures": fx, "times": times, "resolution": lm.get("resolution")}
+    return {"uv_map": uv, "fixtures": fx, "times": times, "resolution": lm.get("resolution"),
+            "denoised": used}
 
 
 # ---------------------------------------------------------------------------------------
@@ -212,7 +219,7 @@ def is_enabled(scene) -> bool:
 
 def enable(scene, bundle, fixture_objects: set[str]) -> int:
     """Switch the room to the superposition preview; returns the number of surfaces."""
-    info = lightmap_info(bundle)
+    info = lightmap_info(bundle, bool(getattr(scene.lightloop, "preview_denoised", True)))
     group = build_group(bundle, info)
     objs = surfaces(scene, info["uv_map"], fixture_objects)
     if not objs:
@@ -320,7 +327,7 @@ def update_daylight(scene, bundle=None, info: dict | None = None) -> bool:
         if bundle is None:
             return False
         try:
-            info = lightmap_info(bundle)
+            info = lightmap_info(bundle, bool(getattr(scene.lightloop, "preview_denoised", True)))
         except AddonError:
             return False
     t = int(scene.frame_current)

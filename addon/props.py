@@ -116,6 +116,21 @@ def _fixture_changed(self, context):
     handlers.request_replot(context.scene if context else None)
 
 
+def _denoised_changed(self, context):
+    """Swap a running preview between the denoised display copies and the raw bases."""
+    if not self.preview_active or context is None:
+        return
+    from . import handlers, preview, runtime
+
+    try:
+        bundle = runtime.get_bundle(context.scene)
+        info = preview.lightmap_info(bundle, self.preview_denoised)
+        preview.build_stack_image(bundle, info)
+        preview.update_daylight(context.scene, bundle, info)
+    except Exception as e:  # shown in the panel; the preview keeps its old images
+        handlers._report_error(context.scene, e)
+
+
 def _rgb(name, default, desc):
     return FloatVectorProperty(name=name, size=3, subtype="COLOR", min=0.0, max=1.0,
                                default=default, description=desc, update=_changed)
@@ -183,6 +198,10 @@ class LightloopSettings(bpy.types.PropertyGroup):
                                       ("final", "Final", "Slow, clean")])
     bake_workers: IntProperty(name="Workers", default=0, min=0, description="0 = the farm's default")
     preview_active: BoolProperty(name="Lightmap preview", default=False)
+    preview_denoised: BoolProperty(
+        name="Denoised display", default=True, update=_denoised_changed,
+        description="Show the farm's OpenImageDenoise copies of the lightmaps where the bake made "
+                    "them (display only: the controller and all numbers use the raw bases)")
     last_summary: StringProperty(default="", options={"HIDDEN"})
     last_warning: StringProperty(default="", options={"HIDDEN"})
     last_info: StringProperty(default="", options={"HIDDEN"})

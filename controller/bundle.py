@@ -435,6 +435,32 @@ def save_bundle(bundle: Bundle, path: str | os.PathLike, *, lightmaps_from: str 
     return dest
 
 
+def display_set(entry: dict[str, Any], denoised: bool = True) -> tuple[dict[str, str], list[str], bool]:
+    """``(fixtures, times, used_denoised)`` of a basis set to *show* (docs/bundle.md).
+
+    ``entry`` is the manifest's ``lightmaps`` or one of its ``views``. With ``denoised`` and a
+    ``"denoised"`` sub-entry (OpenImageDenoise display copies written by the farm), each
+    fixture and time takes its denoised file where one exists and its raw file otherwise;
+    a night time (``""``) stays ``""``. Display only: the denoised copies are not linear, so
+    every number (sensor readings, energy) comes from the raw bases, never from these.
+    """
+    fixtures = {str(k): str(v) for k, v in (entry.get("fixtures") or {}).items()}
+    times = [str(t) if t else "" for t in (entry.get("times") or [])]
+    dn = entry.get("denoised") if denoised else None
+    if not isinstance(dn, dict):
+        return fixtures, times, False
+    dfx = dn.get("fixtures") if isinstance(dn.get("fixtures"), dict) else {}
+    dts = dn.get("times") if isinstance(dn.get("times"), list) and len(dn["times"]) == len(times) else []
+    used = False
+    for k in fixtures:
+        if dfx.get(k):
+            fixtures[k], used = str(dfx[k]), True
+    for i, t in enumerate(times):
+        if t and dts and dts[i]:
+            times[i], used = str(dts[i]), True
+    return fixtures, times, used
+
+
 def normalise(C: np.ndarray, D: np.ndarray, lux_per_unit_raw: float = 1.0,
               **angle_arrays: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, dict[str, np.ndarray]]:
     """Scale raw transport so that max(C) == 1.

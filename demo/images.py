@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..controller.bundle import Bundle, atomic_write_bytes
+from ..controller.bundle import Bundle, atomic_write_bytes, display_set
 
 MAX_WIDTH = 480  # bases are decimated to at most this width on load (memory, speed)
 MIN_WIDTH = 320  # smaller images are enlarged for display
@@ -35,6 +35,7 @@ class Basis:
     name: str                  # view name or "atlas"
     fixtures: np.ndarray       # (N, H, W, 3) float32, full white command per fixture
     times: np.ndarray | None   # (T, H, W, 3) float32 daylight per manifest time, or None
+    denoised: bool = False     # shown from the farm's denoised display copies (not linear)
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -105,7 +106,8 @@ def load_basis(bundle: Bundle, kind: str | None = None, name: str | None = None,
         return _CACHE[key]
     root = Path(bundle.path)
     spec = bundle.extra["views"][name] if kind == "view" else bundle.extra["lightmaps"]
-    fx_paths = spec.get("fixtures") or {}
+    # pictures for the eye: the denoised copies where the bake wrote them (docs/bundle.md)
+    fx_paths, time_paths, denoised = display_set(spec)
     missing = [f for f in bundle.fixture_ids if f not in fx_paths]
     if missing:
         raise FileNotFoundError(f"{root}/manifest.json: {kind} '{name}' has no basis image for "
@@ -114,14 +116,14 @@ def load_basis(bundle: Bundle, kind: str | None = None, name: str | None = None,
     stride = max(1, int(np.ceil(_image_width(first) / MAX_WIDTH)))
     fixtures = np.stack([read_exr(root / fx_paths[f], stride) for f in bundle.fixture_ids])
     times = None
-    if with_times and spec.get("times"):
+    if with_times and time_paths:
         imgs = []
-        for p in spec["times"]:
+        for p in time_paths:
             imgs.append(read_exr(root / p, stride) if p else np.zeros_like(fixtures[0]))
         times = np.stack(imgs)
     if kind == "lightmap":  # value = E/pi; display irradiance-proportional (scale is irrelevant)
         pass
-    b = Basis(kind=kind, name=name, fixtures=fixtures, times=times)
+    b = Basis(kind=kind, name=name, fixtures=fixtures, times=times, denoised=denoised)
     _CACHE[key] = b
     return b
 

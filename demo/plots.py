@@ -198,10 +198,10 @@ def plot_shade(obj: dict[str, np.ndarray], n_ub: int, paper: list[float], path: 
     plt = _plt()
     fig, ax = plt.subplots(figsize=(6.4, 4.0))
     ub = obj["weights"][:n_ub, 1]
-    for k, tau in enumerate(obj["taus"]):
-        line, = ax.plot(ub, obj["energy_pct"][k, :n_ub], "o-", label=f"tau = {tau:g} (controller)")
+    for k, lb in enumerate(obj["labels"]):
+        line, = ax.plot(ub, obj["energy_pct"][k, :n_ub], "o-", label=f"daylight {lb} (controller)")
         ax.plot(ub, obj["energy_opt_pct"][k, :n_ub], "--", color=line.get_color(), lw=1,
-                label=f"tau = {tau:g} (converged optimum)")
+                label=f"daylight {lb} (converged optimum)")
     if paper:
         ax.plot(ub, paper, "s:", color="black", label="paper, Table 2")
     ax.set_xscale("log")

@@ -132,8 +132,8 @@ def shade_findings(obj: dict[str, np.ndarray], n_ub: int) -> list[tuple[str, boo
     same = bool(np.all((np.sign(d_ctrl) == np.sign(d_opt)) | (np.maximum(abs(d_ctrl), abs(d_opt)) < 0.5)))
     gap = ctrl - opt
     f.append(("From aUb = 0.001 to 1 the converged optimum of J changes energy by "
-              + ", ".join(f"{x:+.1f}" for x in d_opt) + " points (tau = "
-              + ", ".join(f"{t:g}" for t in obj["taus"]) + ") and the paper's law (30 iterations per "
+              + ", ".join(f"{x:+.1f}" for x in d_opt) + " points (daylight "
+              + ", ".join(obj["labels"]) + ") and the paper's law (30 iterations per "
               "step) by " + ", ".join(f"{x:+.1f}" for x in d_ctrl) + "; the law sits "
               f"{gap.min():.1f} to {gap.max():.1f} points above the optimum at every aUb. The trend "
               "is the cost function's in this room, not controller lag.", same))
@@ -142,7 +142,7 @@ def shade_findings(obj: dict[str, np.ndarray], n_ub: int) -> list[tuple[str, boo
         opt = obj["energy_opt_pct"][k, :n_ub]
         sp = obj["brightness_spread"][k, :n_ub]
         rises = bool(en[-1] > en[0] + 0.5 and np.all(np.diff(en) > -0.5))
-        f.append((f"tau = {tau:g} (daylight {obj['daylight_share'][k]:.0f} % of the setpoint reading): "
+        f.append((f"Daylight {obj['labels'][k]} ({obj['daylight_share'][k]:.0f} % of the setpoint reading): "
                   "as aUb rises the brightness spread falls (" + " > ".join(f"{x:.3f}" for x in sp)
                   + ") and energy " + ("rises" if rises else "does not rise") + " ("
                   + " -> ".join(f"{x:.1f}" for x in en) + " % of Exp-1a; optimum "
@@ -545,20 +545,21 @@ class Page:
         src = self.plot("shade_energy.png", [d / "shade.npz", d / "meta.json"],
                         lambda p: plots.plot_shade(obj, n_ub, [float(x) for x in paper], p))
         h.append(f"<p class='note'>Room <b>{esc(meta.get('room', ''))}</b>: {esc(meta.get('bundle_note', ''))}. "
-                 "A neutral screen of transmittance tau in front of the glazing scales every daylight "
-                 "basis by tau exactly (light transport is linear), so this needs no re-bake. Each row "
+                 "Each row scales every daylight basis of the bundle as baked by a factor (a neutral "
+                 "screen, or raising the room's own screens: light transport is linear, so this is "
+                 "exact and needs no re-bake). Each row "
                  "runs the Exp-1e aUb series and Exp-1f with the paper's law (30 iterations per step); "
                  "in brackets, the converged optimum of J at every third working-hours step (no "
                  f"controller lag). {meta['seconds']:.1f} s in all.</p>")
         h.append(f"<img src='{src}' alt='energy vs aUb per screen'>")
-        head = ("<tr><th>tau</th><th>daylight, % of setpoint reading</th>"
+        head = ("<tr><th>daylight vs the bake</th><th>daylight, % of setpoint reading</th>"
                 + "".join(f"<th>Exp-1e aUb={ub:g}</th>" for ub in SHADE_A_UB)
                 + "<th>Exp-1f</th><th>brightness spread aUb=0.001 &rarr; 1</th></tr>")
         rows = []
         for k, tau in enumerate(obj["taus"]):
             cells = "".join(f"<td>{obj['energy_pct'][k, s]:.1f} ({obj['energy_opt_pct'][k, s]:.1f})</td>"
                             for s in range(n_ub + 1))
-            rows.append(f"<tr><td>{tau:g}</td><td>{obj['daylight_share'][k]:.0f}</td>{cells}"
+            rows.append(f"<tr><td>{esc(obj['labels'][k])}</td><td>{obj['daylight_share'][k]:.0f}</td>{cells}"
                         f"<td>{obj['brightness_spread'][k, 0]:.3f} &rarr; "
                         f"{obj['brightness_spread'][k, n_ub - 1]:.3f}</td></tr>")
         rows.append("<tr><td>paper</td><td>&ndash;</td>" + "".join(f"<td>{fmt(p)}</td>" for p in paper)
@@ -569,7 +570,7 @@ class Page:
                  "\"Uniformity and energy\".</p>")
         h.append(self.findings_html(shade_findings(obj, n_ub)))
         self.summary.append(("shade", st, "Exp-1e(aUb=0.001): " + ", ".join(
-            f"tau {t:g} {obj['energy_pct'][k, 0]:.0f} %" for k, t in enumerate(obj["taus"]))))
+            f"{lb} {obj['energy_pct'][k, 0]:.0f} %" for k, lb in enumerate(obj["labels"]))))
         return "\n".join(h)
 
     def header(self) -> str:

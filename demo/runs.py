@@ -132,7 +132,8 @@ def room_images(bundle: Bundle, u: np.ndarray, daylight: bool, hours: np.ndarray
             t = 0
         img = images.compose(basis, u[t], t if daylight else None)
         name = f"room_{int(h):02d}00.png"
-        label = f"{exp.key} {int(h):02d}:00 ({basis.kind}: {basis.name})"
+        label = (f"{exp.key} {int(h):02d}:00 ({basis.kind}: {basis.name}"
+                 + (", denoised display" if basis.denoised else "") + ")")
         images.write_png(run_dir / name, images.to_srgb8(img, expo), label)
         out[f"{int(h):02d}:00"] = name
     out["kind"] = basis.kind

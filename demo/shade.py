@@ -6,12 +6,14 @@ off and the paper's Table 2 (energy 79 -> 85 % of Exp-1a as aUb goes 0.001 -> 1)
 compared like for like. A designer asks two questions here, and this section answers both from
 the same bundle, without a re-bake:
 
-1. *How much shading gives partial dimming?* A neutral screen of transmittance ``tau`` in
-   front of the glazing multiplies every daylight basis by ``tau``: light transport is linear
-   and a neutral, non-diffusing filter scales radiance, so ``d_t -> tau d_t`` exactly (the
-   screen's own interreflection with the glass is neglected). For each ``tau`` in
-   :data:`SHADE_TAUS` the Exp-1e series (aUc = 1, aUb in :data:`SHADE_A_UB`, aE = 0) and
-   Exp-1f (aUc = 1, aUb = 0.001, aE = 0.1) run as one vectorised batch, with the paper's law
+1. *How much daylight gives partial dimming?* A neutral, non-diffusing screen of visible
+   transmittance ``tau`` in front of the glazing multiplies every daylight basis by ``tau``
+   (light transport is linear), so ``d_t -> tau d_t`` exactly, without a re-bake (the
+   screen-glass interreflection is neglected). The factors of :func:`shade_factors` are
+   relative to the bundle as baked: for the built-in conference rooms, which are baked with
+   their interior screens down (docs/rooms.md), the first row raises them (``1 / Tv``). For
+   each factor the Exp-1e series (aUc = 1, aUb in :data:`SHADE_A_UB`, aE = 0) and Exp-1f
+   (aUc = 1, aUb = 0.001, aE = 0.1) run as one vectorised batch with the paper's law
    (30 iterations per 10-minute step).
 2. *Does uniformity cost energy in this room at all, or is it the controller's lag?* For the
    same settings the converged optimum of ``J`` (``controller.core.solve``, no lag) is
@@ -20,7 +22,8 @@ the same bundle, without a re-bake:
    the fixtures, so it only redistributes light, and the sign of the energy change is set by
    the room's transport ``C`` and by which fixtures are clamped at 0.
 
-Saved in ``out/runs/shade/shade.npz``: ``taus`` (K,), ``weights`` (S, 3), ``u`` (K, S, T, 3N)
+Saved in ``out/runs/shade/shade.npz``: ``taus`` (K,) daylight factors and their ``labels``,
+``weights`` (S, 3), ``u`` (K, S, T, 3N)
 and ``y`` (K, S, T, 3M) of the batch runs, ``u_opt`` (K, S, P, 3N) at the steps ``opt_steps``
 (P,), ``D_share`` (K,) (daylight as % of the setpoint reading, working-hours mean), plus
 ``y_des``, ``u_sp``, ``hours``, ``adjacency``, ``power_w_fixture``. The report recomputes every
@@ -39,12 +42,27 @@ from ..controller.bundle import Bundle
 from . import experiments as X
 from . import metrics, pipeline
 
-#: Screen transmittances tried (1 = no screen, the bundle as baked).
+#: Daylight multipliers tried, relative to the bundle as baked (1). A bundle whose windows all
+#: carry one interior screen (``farm.daylight.windows``) also gets "screens raised", 1 / Tv.
 SHADE_TAUS = (1.0, 0.3, 0.1, 0.03)
 #: The Exp-1e aUb series (paper Table 2), then Exp-1f.
 SHADE_A_UB = (0.001, 0.01, 0.1, 1.0)
 #: Converged optimum every this many steps (30 min at 10-minute steps).
 OPT_EVERY = 3
+
+
+def shade_factors(bundle: Bundle) -> list[tuple[float, str]]:
+    """``[(factor, label)]``: the daylight multipliers of the what-if, largest first.
+
+    With one screen of visible transmittance ``Tv < 1`` on every window the first row is the
+    screens raised (``1 / Tv``: the bare glazing) and the smallest multiplier is dropped.
+    """
+    rows = [(t, "as baked" if t == 1.0 else f"x {t:g}") for t in SHADE_TAUS]
+    wins = (((bundle.extra.get("farm") or {}).get("daylight") or {}).get("windows")) or []
+    screens = {round(float(w.get("screen_transmittance", 1.0)), 9) for w in wins if isinstance(w, dict)}
+    if len(screens) == 1 and 0.0 < (tv := screens.pop()) < 1.0:
+        rows = [(1.0 / tv, f"screens raised (x {1.0 / tv:.3g})")] + rows[:-1]
+    return rows
 
 
 def shade_weights() -> np.ndarray:
@@ -77,14 +95,15 @@ def run_shade(bundle: Bundle, out_dir: Path, *, source: str, note: str,
     u0 = np.tile(np.asarray(X.INITIAL_U, float), N)
     hours = metrics.hours_of(bundle.times)
     steps = opt_steps(hours)
-    K, S, T = len(SHADE_TAUS), len(W), bundle.n_times
+    factors = shade_factors(bundle)
+    K, S, T = len(factors), len(W), bundle.n_times
     U = np.zeros((K, S, T, 3 * N), np.float32)
     Y = np.zeros((K, S, T, 3 * bundle.n_sensors), np.float32)
     U_opt = np.zeros((K, S, len(steps), 3 * N))
     share = np.zeros(K)
     m = metrics.window_mask(hours, X.ENERGY_WINDOW)
-    for k, tau in enumerate(SHADE_TAUS):
-        progress(f"  shade: tau = {tau:g}: {S} settings x {T} steps (one batch) + converged "
+    for k, (tau, label) in enumerate(factors):
+        progress(f"  shade: daylight {label}: {S} settings x {T} steps (one batch) + converged "
                  f"optimum at {len(steps)} steps")
         D = tau * bundle.D
         bt = pipeline.run_batch(bundle.C, y_des, D, W, adjacency=bundle.adjacency_index, e=e,
@@ -102,7 +121,8 @@ def run_shade(bundle: Bundle, out_dir: Path, *, source: str, note: str,
     if meta_path.exists():
         meta_path.unlink()
     pipeline.save_npz(out_dir / "shade.npz", {
-        "taus": np.asarray(SHADE_TAUS, float), "weights": W, "u": U, "y": Y, "u_opt": U_opt,
+        "taus": np.asarray([f for f, _ in factors], float), "labels": np.asarray([lb for _, lb in factors]),
+        "weights": W, "u": U, "y": Y, "u_opt": U_opt,
         "opt_steps": steps, "D_share": share, "y_des": y_des, "u_sp": u_sp, "hours": hours,
         "adjacency": bundle.adjacency_index, "power_w_fixture": bundle.power_w})
     pipeline.write_meta(out_dir, {"key": "shade", "room": bundle.room, "bundle_source": source,
@@ -124,7 +144,9 @@ def shade_objectives(npz: dict[str, np.ndarray],
     energy_at = 100.0 * (u[..., at, :] @ pw).mean(axis=-1) / P_sp
     spread = metrics.neighbour_brightness_spread(u, npz["adjacency"])[..., m].mean(axis=-1)
     err = metrics.setpoint_error(np.asarray(npz["y"], float), npz["y_des"])[..., m].mean(axis=-1)
-    return {"taus": np.asarray(npz["taus"], float), "weights": np.asarray(npz["weights"], float),
+    taus = np.asarray(npz["taus"], float)
+    labels = [str(x) for x in npz["labels"]] if "labels" in npz else [f"x {t:g}" for t in taus]
+    return {"taus": taus, "labels": labels, "weights": np.asarray(npz["weights"], float),
             "energy_pct": energy, "energy_opt_pct": energy_opt, "energy_at_opt_steps_pct": energy_at,
             "brightness_spread": spread,
             "setpoint_error": err, "daylight_share": np.asarray(npz["D_share"], float)}

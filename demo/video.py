@@ -113,7 +113,9 @@ def make_video(run: metrics.Run, bundle: Bundle | None, out_dir: Path,
     mp4 = write_mp4(frames_dir, names, out_dir / "day.mp4")
     atomic_write_text(out_dir / "viewer.html", viewer_html(names, run.key, why))
     meta = {"key": "video", "experiment": run.key, "frames": len(names),
-            "source": ("camera view '" + basis.name + "'") if basis is not None else "schematic plan",
+            "source": (("camera view '" + basis.name + "'" + (" (denoised display copies)" if basis.denoised
+                                                              else "")) if basis is not None
+                       else "schematic plan"),
             "why_schematic": why, "mp4": mp4, "gif": "day.gif", "viewer": "viewer.html",
             "first_frame": names[0], "seconds": round(time.perf_counter() - t0, 3)}
     pipeline.write_meta(out_dir, meta)

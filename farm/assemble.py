@@ -207,7 +207,10 @@ def _daylight_summary(spec: RoomSpec, tasks: list[dict[str, Any]], T: int) -> di
     return {"beam_efficacy": "perez-1990" if fixed is None else f"fixed {fixed} lm/W",
             "sky": "Nishita x sky_strength: horizontal illuminance = Perez K_d x Solis DHI",
             "precipitable_water_cm": getattr(dl, "precipitable_water_cm", None),
-            "ground_reflectance": ground, "per_time": per}
+            "ground_reflectance": ground,
+            "windows": [{"wall": w.wall, "transmittance": w.transmittance,
+                         "screen_transmittance": w.screen_transmittance} for w in spec.windows],
+            "per_time": per}
 
 
 def _link(src: Path, dst: Path) -> None:

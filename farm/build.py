@@ -110,13 +110,14 @@ def build_room(spec: RoomSpec, blend_path: str | os.PathLike, *, lightmap_px: in
     for i, w in enumerate(spec.windows):
         c, n, u = window_frame(w, W, L)
         # glazing pane in the wall plane, portal 1 cm outside it, both facing in
-        pane_m = R.transparent_material(f"glazing_{i:02d}", w.transmittance)
+        pane_m = R.transparent_material(f"glazing_{i:02d}", w.total_transmittance)
         hw, hh = w.size[0] / 2, w.size[1] / 2
         corners = []
         for a, b in ((-hw, -hh), (hw, -hh), (hw, hh), (-hw, hh)):
             corners.append(tuple(c[k] + u[k] * a + (b if k == 2 else 0.0) for k in range(3)))
         pane = R.mesh_object(f"glazing_{i:02d}", [corners], [pane_m], [0], cols["Daylight"])
         pane["lightloop_glazing"] = w.transmittance
+        pane["lightloop_screen"] = w.screen_transmittance
         if w.portal:
             loc = tuple(c[k] - 0.01 * n[k] for k in range(3))
             po = R.portal(f"portal_{i:02d}", location=loc, inward=n, size=w.size, coll=cols["Daylight"])

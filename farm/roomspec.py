@@ -73,6 +73,9 @@ class Window:
 
     ``center = (u, z)``: ``u`` runs along the wall (room x for the +-y walls, room y for the
     +-x walls), ``z`` is the height of the window centre; ``size = (width, height)``.
+    ``screen_transmittance`` is the visible transmittance ``Tv`` of an interior solar screen
+    (roller shade) kept down in daytime, 1 for none. The pane transmits
+    ``transmittance * screen_transmittance``, neutral and non-diffusing (docs/rooms.md).
     """
 
     wall: str
@@ -80,6 +83,12 @@ class Window:
     size: tuple[float, float]
     transmittance: float = 0.7
     portal: bool = True
+    screen_transmittance: float = 1.0
+
+    @property
+    def total_transmittance(self) -> float:
+        """What the pane passes: glazing times screen."""
+        return self.transmittance * self.screen_transmittance
 
 
 @dataclass(frozen=True)
@@ -408,11 +417,12 @@ def parse_room(data: dict[str, Any], source: str = "<memory>") -> RoomSpec:
         f = f"windows[{i}]"
         if not isinstance(wt, dict):
             raise r.err(f, "expected a table with wall, center, size")
-        r.unknown(wt, f, {"wall", "center", "size", "transmittance", "portal"})
+        r.unknown(wt, f, {"wall", "center", "size", "transmittance", "screen_transmittance", "portal"})
         wall = r.str_(wt, f, "wall", choices=WALLS)
         c = r.vec(wt, f, "center", 2, length=True)
         s = r.vec(wt, f, "size", 2, length=True, positive=True)
         tr = r.num(wt, f, "transmittance", 0.7, lo=0.0, hi=1.0)
+        screen = r.num(wt, f, "screen_transmittance", 1.0, lo=0.0, hi=1.0)
         portal = wt.get("portal", True)
         if not isinstance(portal, bool):
             raise r.err(f + ".portal", f"expected true or false, got {portal!r}")
@@ -421,7 +431,7 @@ def parse_room(data: dict[str, Any], source: str = "<memory>") -> RoomSpec:
                 or c[1] - s[1] / 2 < -1e-9 or c[1] + s[1] / 2 > H + 1e-9:
             raise r.err(f, f"window (center {list(c)}, size {list(s)} m) does not fit in wall "
                         f"{wall} ({span:.3f} m wide, {H:.3f} m high); move or shrink it")
-        windows.append(Window(wall, c, s, tr, portal))  # type: ignore[arg-type]
+        windows.append(Window(wall, c, s, tr, portal, screen))  # type: ignore[arg-type]
     _check_window_overlap(r, windows)
 
     # furniture ------------------------------------------------------------------------

@@ -218,3 +218,11 @@ def test_bake_runs_the_farm_reports_failures_then_simulates(tmp_path):
     assert r["baked_args"] == ["conference-60", "preview"]   # the panel's room and quality
     assert r["keyed"] and "6 steps" in r["last_info"]
     assert "3/3 (100%)" in r["log"]
+
+
+def test_preview_shows_denoised_copies_and_the_toggle_swaps_them(tmp_path):
+    r, _ = run_script("sc_denoised.py", tmp_path)
+    assert r["default"] is True
+    assert r["on_F01_err"] < 1e-6 and r["on_t3_err"] < 1e-6 and r["on_t2_err"] < 1e-6
+    assert r["off_F01_err"] < 1e-6 and r["off_t3_err"] < 1e-6 and r["error"] == ""
+    assert r["back_F01_err"] < 1e-6

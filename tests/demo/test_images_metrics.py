@@ -124,3 +124,43 @@ def test_scenario_files_agree_with_the_table():
         assert X.BY_KEY[cand[0]].weights == (w["alpha_Uc"], w["alpha_Ub"], w["alpha_E"]), f.name
         checked += 1
     assert checked or pytest.skip("no scenario file maps onto a demo experiment")
+
+
+def test_room_images_use_the_denoised_display_copies_when_the_bake_made_them(toy_bundles, tmp_path):
+    """views.<name>.denoised (docs/bundle.md) replaces the raw images for display, per entry."""
+    import json
+    import shutil
+
+    src = toy_bundles["conference-60"]
+    dst = tmp_path / "b"
+    shutil.copytree(src, dst)
+    man = json.loads((dst / "manifest.json").read_text())
+    cam = man["views"]["camera"]
+    first = next(iter(cam["fixtures"]))
+    # a "denoised" copy of one fixture's image: the raw image halved, so it is recognisable
+    raw = images.read_exr(dst / cam["fixtures"][first])
+    rel = "views/camera/denoised/fixture_" + first + ".exr"
+    (dst / rel).parent.mkdir(parents=True, exist_ok=True)
+    _write_exr(dst / rel, 0.5 * raw)
+    cam["denoised"] = {"fixtures": {first: rel}, "times": [""] * len(cam["times"])}
+    (dst / "manifest.json").write_text(json.dumps(man))
+    images._CACHE.clear()
+    b = load_bundle(dst)
+    basis = images.load_basis(b, kind="view")
+    assert basis.denoised
+    i = b.fixture_ids.index(first)
+    np.testing.assert_allclose(basis.fixtures[i], 0.5 * raw, rtol=1e-6)
+    second = b.fixture_ids[1 - i] if i < 2 else b.fixture_ids[0]
+    j = b.fixture_ids.index(second)
+    np.testing.assert_allclose(basis.fixtures[j], images.read_exr(dst / cam["fixtures"][second]))
+    images._CACHE.clear()
+
+
+def _write_exr(path, img):
+    import OpenImageIO as oiio
+
+    H, W = img.shape[:2]
+    out = oiio.ImageOutput.create(str(path))
+    out.open(str(path), oiio.ImageSpec(W, H, 3, "float"))
+    out.write_image(np.ascontiguousarray(img.astype(np.float32)))
+    out.close()

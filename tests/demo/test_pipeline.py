@@ -227,7 +227,8 @@ def test_shade_table_recomputed_and_optimum_checked(demo_out, toy_bundles):
     with np.load(out / "runs" / "shade" / "shade.npz", allow_pickle=False) as z:
         z = {k: np.array(z[k]) for k in z.files}
     taus, W, u, u_opt, steps = z["taus"], z["weights"], z["u"].astype(float), z["u_opt"], z["opt_steps"]
-    assert taus[0] == 1.0 and np.all(np.diff(taus) < 0)
+    labels = [str(x) for x in z["labels"]]
+    assert 1.0 in taus and np.all(np.diff(taus) < 0)
     h = _hours(b.times)
     m = (h >= 8) & (h < 20)
     assert np.all(m[steps])
@@ -238,11 +239,11 @@ def test_shade_table_recomputed_and_optimum_checked(demo_out, toy_bundles):
     text = (out / "report" / "index.html").read_text()
     html = text[text.index("id='shade'"):]
     html = html[:html.index("<h2")] if "<h2" in html else html
-    rows = re.findall(r"<tr><td>([0-9.]+)</td><td>([0-9]+)</td>((?:<td>[^<]*</td>)+)</tr>", html)
+    rows = re.findall(r"<tr><td>([^<]+)</td><td>([0-9]+)</td>((?:<td>[^<]*</td>)+)</tr>", html)
     assert len(rows) == len(taus)
     y_des = b.C @ np.tile([0.48, 0.5, 0.52], b.n_fixtures)
     for k, (tau, share, cells) in enumerate(rows):
-        assert float(tau) == taus[k]
+        assert tau == labels[k]
         d_share = 100 * (taus[k] * b.D[m]).sum(axis=1).mean() / y_des.sum()
         assert share == f"{d_share:.0f}"
         vals = re.findall(r"<td>([0-9.]+) \(([0-9.]+)\)</td>", cells)
@@ -265,3 +266,18 @@ def test_shade_table_recomputed_and_optimum_checked(demo_out, toy_bundles):
                                                                   "maxiter": 20000})
     assert J(u_opt[k, s, p]) <= ref.fun + 1e-7 * max(1.0, abs(ref.fun))
     assert np.max(np.abs(u_opt[k, s, p] - ref.x)) < 1e-3
+
+
+def test_shade_factors_raise_a_recorded_screen():
+    """A bundle baked with one interior screen on every window gets a 'screens raised' row."""
+    from lightloop.controller.toyroom import make_toy_bundle
+    from lightloop.demo.shade import SHADE_TAUS, shade_factors
+
+    b = make_toy_bundle(2, 1, n_times=4, floor_res=10)
+    assert [f for f, _ in shade_factors(b)] == list(SHADE_TAUS)
+    b.extra["farm"] = {"daylight": {"windows": [{"screen_transmittance": 0.05}] * 2}}
+    rows = shade_factors(b)
+    assert rows[0][0] == pytest.approx(20.0) and "screens raised" in rows[0][1]
+    assert [f for f, _ in rows[1:]] == list(SHADE_TAUS[:-1])
+    b.extra["farm"]["daylight"]["windows"] = [{"screen_transmittance": 0.05}, {"screen_transmittance": 1.0}]
+    assert [f for f, _ in shade_factors(b)] == list(SHADE_TAUS)   # mixed screens: no single row

@@ -2,6 +2,7 @@
 farm/build.py, farm/sun.py): pure geometry and planning checks, then small Cycles checks
 against closed forms (bpy tests skip without bpy)."""
 
+import dataclasses
 import json
 import math
 import tomllib
@@ -224,3 +225,23 @@ def test_built_room_has_the_ground_outside_and_fixture_bakes_ignore_it(tmp_path)
         out.append(R.bake_diffuse(sc, objs, 32))
     assert out[0].max() > 0
     assert np.abs(out[0] - out[1]).max() <= 1e-6 * out[0].max()
+
+
+@pytest.mark.bpy
+def test_built_pane_passes_glazing_times_screen(tmp_path):
+    """The pane's Transparent BSDF is glazing x screen (the validation checks that a pane
+    passes exactly its colour of the sun: docs/validation.md, "Glazing")."""
+    pytest.importorskip("bpy")
+    import bpy
+
+    from lightloop.farm.build import build_room
+
+    spec = load_room("tiny")
+    w = spec.windows[0]
+    screened = dataclasses.replace(spec, windows=(dataclasses.replace(w, screen_transmittance=0.25),))
+    build_room(screened, tmp_path / "room.blend", lightmap_px=32)
+    pane = bpy.data.objects["glazing_00"]
+    mat = pane.material_slots[0].material
+    bsdf = next(n for n in mat.node_tree.nodes if n.bl_idname == "ShaderNodeBsdfTransparent")
+    assert tuple(bsdf.inputs["Color"].default_value)[:3] == pytest.approx((0.7 * 0.25,) * 3)
+    assert pane["lightloop_glazing"] == pytest.approx(0.7) and pane["lightloop_screen"] == pytest.approx(0.25)

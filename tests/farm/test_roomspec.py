@@ -138,3 +138,19 @@ offset = [0.0, 0.0, -0.05]
     assert set(map(frozenset, s.adjacency)) == {frozenset(p) for p in [
         ("F01", "F02"), ("F02", "F03"), ("F04", "F05"), ("F05", "F06"),
         ("F01", "F04"), ("F02", "F05"), ("F03", "F06")]}
+
+
+def test_window_screen_multiplies_the_glazing_and_is_checked(tmp_path):
+    win = '[[windows]]\nwall = "+x"\ncenter = [2.0, 1.2]\nsize = [1.0, 0.8]\ntransmittance = 0.6\n'
+    s = load_room(write(tmp_path, TINY + win))
+    assert s.windows[0].screen_transmittance == 1.0           # default: no screen
+    assert s.windows[0].total_transmittance == pytest.approx(0.6)
+    s = load_room(write(tmp_path, TINY + win + "screen_transmittance = 0.05\n"))
+    assert s.windows[0].total_transmittance == pytest.approx(0.6 * 0.05)
+    p = write(tmp_path, TINY + win + "screen_transmittance = 1.5\n")
+    with pytest.raises(RoomSpecError) as ei:
+        load_room(p)
+    assert "'windows[0].screen_transmittance'" in str(ei.value) and "<= 1" in str(ei.value)
+    # the built-in conference rooms are screened (docs/rooms.md, "Windows and screens")
+    for room in ("conference-60", "conference-16"):
+        assert all(w.screen_transmittance == pytest.approx(0.07) for w in load_room(room).windows)

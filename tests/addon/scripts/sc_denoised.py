@@ -1,0 +1,69 @@
+"""bpy session: the preview shows the denoised display copies when the bundle has them, and the
+'Denoised' toggle swaps them for the raw bases in place (stack image and daylight image)."""
+
+import json
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).parent))
+
+import bpy  # noqa: E402
+import numpy as np  # noqa: E402
+
+import kit  # noqa: E402
+from lightloop.controller.bundle import load_bundle  # noqa: E402
+
+out = kit.env_dir()
+res = {}
+path, maps = kit.make_bundle(out / "data", seed=7)
+# the farm's layout: display copies under lightmaps/denoised/, listed in lightmaps.denoised;
+# F01 and time 3 get copies (half the raw values, so they are recognisable), the rest none
+man = json.loads((path / "manifest.json").read_text())
+lm = man["lightmaps"]
+(path / "lightmaps" / "denoised").mkdir(parents=True, exist_ok=True)
+kit.write_exr(path / "lightmaps" / "denoised" / "fixture_F01.exr", 0.5 * maps["F01"])
+kit.write_exr(path / "lightmaps" / "denoised" / "time_003.exr", 0.5 * maps["t3"])
+lm["denoised"] = {"fixtures": {"F01": "lightmaps/denoised/fixture_F01.exr"},
+                  "times": ["lightmaps/denoised/time_003.exr" if i == 3 else "" for i in range(len(lm["times"]))]}
+(path / "manifest.json").write_text(json.dumps(man))
+bundle = load_bundle(path)
+kit.make_scene(bundle)
+kit.enable_addon()
+scene = bpy.context.scene
+p = scene.lightloop
+p.live_update = False
+p.bundle_path = str(path)
+bpy.ops.lightloop.simulate()
+R = kit.RES
+
+
+def stack_tile0():
+    stack = bpy.data.images["Lightloop lightmaps"]
+    spx = np.empty(stack.size[0] * stack.size[1] * 4, dtype=np.float32)
+    stack.pixels.foreach_get(spx)
+    spx = spx.reshape(stack.size[1], stack.size[0], 4)
+    return spx[1:R + 1, 1:R + 1, :3][::-1]          # tile 0 = F01, rows top-down
+
+
+def day():
+    img = bpy.data.images["Lightloop daylight"]
+    px = np.empty(img.size[0] * img.size[1] * 4, dtype=np.float32)
+    img.pixels.foreach_get(px)
+    return px.reshape(img.size[1], img.size[0], 4)[::-1, :, :3]
+
+
+res["default"] = bool(p.preview_denoised)
+bpy.ops.lightloop.preview_lightmaps()
+scene.frame_set(3)
+res["on_F01_err"] = float(np.abs(stack_tile0() - 0.5 * maps["F01"]).max())
+res["on_t3_err"] = float(np.abs(day() - 0.5 * maps["t3"]).max())
+scene.frame_set(2)                                   # a time without a copy: the raw basis
+res["on_t2_err"] = float(np.abs(day() - maps["t2"]).max()) if "t2" in maps else 0.0
+scene.frame_set(3)
+p.preview_denoised = False                           # swap in place while the preview runs
+res["off_F01_err"] = float(np.abs(stack_tile0() - maps["F01"]).max())
+res["off_t3_err"] = float(np.abs(day() - maps["t3"]).max())
+res["error"] = p.last_error
+p.preview_denoised = True
+res["back_F01_err"] = float(np.abs(stack_tile0() - 0.5 * maps["F01"]).max())
+kit.dump(res, out / "result.json")
