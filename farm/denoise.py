@@ -272,34 +272,17 @@ def orientation_labels(normal: np.ndarray) -> np.ndarray:
     return lab
 
 
-def read_denoising_passes(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
-    """(albedo, normal) (H, W, 3), top row first, from a Cycles multilayer EXR rendered with
-    ``view_layer.cycles.denoising_store_passes`` ("Denoising Albedo" RGB, "Denoising
-    Normal" XYZ)."""
-    import OpenImageIO as oiio
+GUIDE_PASSES = ("Denoising Albedo", "Denoising Normal")
 
-    inp = oiio.ImageInput.open(str(path))
-    if inp is None:
-        raise RuntimeError(f"{path}: cannot open EXR ({oiio.geterror()})")
-    try:
-        spec = inp.spec()
-        names = list(spec.channelnames)
-        data = np.asarray(inp.read_image(0, 0, 0, len(names), oiio.FLOAT), np.float32)
-    finally:
-        inp.close()
-    data = data.reshape(spec.height, spec.width, len(names))
 
-    def chans(pass_name: str, letters: str) -> np.ndarray:
-        idx = []
-        for c in letters:
-            hit = [i for i, n in enumerate(names) if n.endswith(f"{pass_name}.{c}")]
-            if not hit:
-                raise RuntimeError(f"{path}: no '{pass_name}' pass (channels {names[:6]}...); render "
-                                   "with view_layer.cycles.denoising_store_passes = True")
-            idx.append(hit[0])
-        return data[:, :, idx].copy()
-
-    return chans("Denoising Albedo", "RGB"), chans("Denoising Normal", "XYZ")
+def check_guide_passes(passes: dict[str, np.ndarray], where: str) -> None:
+    """The edge guides OIDN needs for a view must be among a render's passes
+    (``render.read_multilayer`` returns the albedo as RGB and the normal as XYZ)."""
+    missing = [k for k in GUIDE_PASSES if k not in passes]
+    if missing:
+        raise RuntimeError(f"{where}: no {', '.join(repr(m) for m in missing)} pass (passes "
+                           f"{sorted(passes)[:6]}...); render with "
+                           "view_layer.cycles.denoising_store_passes = True")
 
 
 # ---------------------------------------------------------------------------------------

@@ -741,7 +741,8 @@ def render_passes(scene: Any, *, keep: str | os.PathLike | None = None) -> dict[
 
 
 def read_multilayer(path: str | os.PathLike) -> dict[str, np.ndarray]:
-    """RGB passes of a (multilayer) EXR keyed by pass name (view-layer prefix stripped)."""
+    """RGB (and XYZ vector) passes of a (multilayer) EXR keyed by pass name (view-layer prefix
+    stripped)."""
     import OpenImageIO as oiio
 
     inp = oiio.ImageInput.open(str(path))
@@ -763,8 +764,10 @@ def read_multilayer(path: str | os.PathLike) -> dict[str, np.ndarray]:
         base = base.split(".", 1)[1] if "." in base else base
         groups.setdefault(base, {})[ch] = i
     for base, chans in groups.items():
-        if all(c in chans for c in "RGB"):
-            out[base] = data[:, :, [chans["R"], chans["G"], chans["B"]]].copy()
+        for letters in ("RGB", "XYZ"):   # colour passes, and vectors such as "Denoising Normal"
+            if all(c in chans for c in letters):
+                out[base] = data[:, :, [chans[c] for c in letters]].copy()
+                break
     return out
 
 

@@ -234,22 +234,17 @@ def _render_display(scene: Any, q: dict[str, Any], kind: str) -> dict[str, np.nd
     """``render.render_passes``; when ``q`` denoises ``kind``, with Cycles' denoising passes
     too (``"Denoising Albedo"``, ``"Denoising Normal"``). Those extra passes do not change
     any other pass (checked bit for bit in tests/farm/test_denoise.py)."""
-    import tempfile
-
     from . import render as R
 
     if not DN.should_denoise(q, kind):
         return R.render_passes(scene)
     vl = scene.view_layers[0]
     vl.cycles.denoising_store_passes = True
-    fd, tmp = tempfile.mkstemp(suffix=".exr", prefix="lightloop_view_")
-    os.close(fd)
     try:
-        passes = R.render_passes(scene, keep=tmp)
-        passes["Denoising Albedo"], passes["Denoising Normal"] = DN.read_denoising_passes(tmp)
+        passes = R.render_passes(scene)
+        DN.check_guide_passes(passes, f"view render of {scene.camera.name if scene.camera else 'scene'}")
     finally:
         vl.cycles.denoising_store_passes = False
-        os.unlink(tmp)
     return passes
 
 
