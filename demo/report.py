@@ -134,16 +134,18 @@ def shade_findings(obj: dict[str, np.ndarray], n_ub: int) -> list[tuple[str, boo
     f.append(("From aUb = 0.001 to 1 the converged optimum of J changes energy by "
               + ", ".join(f"{x:+.1f}" for x in d_opt) + " points (daylight "
               + ", ".join(obj["labels"]) + ") and the paper's law (30 iterations per "
-              "step) by " + ", ".join(f"{x:+.1f}" for x in d_ctrl) + "; the law sits "
-              f"{gap.min():.1f} to {gap.max():.1f} points above the optimum at every aUb. The trend "
-              "is the cost function's in this room, not controller lag.", same))
-    for k, tau in enumerate(obj["taus"]):
+              "step) by " + ", ".join(f"{x:+.1f}" for x in d_ctrl) + "; the law's energy is "
+              f"{gap.min():+.1f} to {gap.max():+.1f} points from the optimum's at every aUb. "
+              + ("Same direction: the trend is the cost function's in this room, not controller lag."
+                 if same else "The directions differ: controller lag shapes the trend here."), same))
+    for k in range(len(obj["taus"])):
         en = obj["energy_pct"][k, :n_ub]
         opt = obj["energy_opt_pct"][k, :n_ub]
         sp = obj["brightness_spread"][k, :n_ub]
         rises = bool(en[-1] > en[0] + 0.5 and np.all(np.diff(en) > -0.5))
         f.append((f"Daylight {obj['labels'][k]} ({obj['daylight_share'][k]:.0f} % of the setpoint reading): "
-                  "as aUb rises the brightness spread falls (" + " > ".join(f"{x:.3f}" for x in sp)
+                  "as aUb rises the brightness spread "
+                  + ("falls" if sp[-1] < sp[0] else "does not fall") + " (" + " -> ".join(f"{x:.3f}" for x in sp)
                   + ") and energy " + ("rises" if rises else "does not rise") + " ("
                   + " -> ".join(f"{x:.1f}" for x in en) + " % of Exp-1a; optimum "
                   + " -> ".join(f"{x:.1f}" for x in opt) + "); paper: 79 -> 85 %.", rises))
