@@ -39,6 +39,24 @@ def read_exr(path):
     return px
 
 
+def image_rgb(name):
+    """A Blender image's RGB pixels as an (H, W, 3) array, rows top-down like the EXRs
+    (Blender's pixel buffer runs bottom-up)."""
+    import bpy
+
+    img = bpy.data.images[name]
+    px = np.empty(img.size[0] * img.size[1] * 4, dtype=np.float32)
+    img.pixels.foreach_get(px)
+    return px.reshape(img.size[1], img.size[0], 4)[::-1, :, :3]
+
+
+def stack_tile0():
+    """Tile 0 of the preview's lightmap stack (fixture F01's lightmap): each tile is
+    RES x RES with a one-texel pad, tile 0 in the bottom-left corner."""
+    px = image_rgb("Lightloop lightmaps")
+    return px[::-1][1:RES + 1, 1:RES + 1][::-1]
+
+
 def make_bundle(root, n_times=6, seed=0):
     """Save the toy bundle with lightmaps under ``root``; returns (path, lightmaps dict)."""
     from lightloop.controller.bundle import save_bundle

@@ -34,36 +34,21 @@ p = scene.lightloop
 p.live_update = False
 p.bundle_path = str(path)
 bpy.ops.lightloop.simulate()
-R = kit.RES
 
 
-def stack_tile0():
-    stack = bpy.data.images["Lightloop lightmaps"]
-    spx = np.empty(stack.size[0] * stack.size[1] * 4, dtype=np.float32)
-    stack.pixels.foreach_get(spx)
-    spx = spx.reshape(stack.size[1], stack.size[0], 4)
-    return spx[1:R + 1, 1:R + 1, :3][::-1]          # tile 0 = F01, rows top-down
-
-
-def day():
-    img = bpy.data.images["Lightloop daylight"]
-    px = np.empty(img.size[0] * img.size[1] * 4, dtype=np.float32)
-    img.pixels.foreach_get(px)
-    return px.reshape(img.size[1], img.size[0], 4)[::-1, :, :3]
-
-
+DAY = "Lightloop daylight"
 res["default"] = bool(p.preview_denoised)
 bpy.ops.lightloop.preview_lightmaps()
 scene.frame_set(3)
-res["on_F01_err"] = float(np.abs(stack_tile0() - 0.5 * maps["F01"]).max())
-res["on_t3_err"] = float(np.abs(day() - 0.5 * maps["t3"]).max())
+res["on_F01_err"] = float(np.abs(kit.stack_tile0() - 0.5 * maps["F01"]).max())
+res["on_t3_err"] = float(np.abs(kit.image_rgb(DAY) - 0.5 * maps["t3"]).max())
 scene.frame_set(2)                                   # a time without a copy: the raw basis
-res["on_t2_err"] = float(np.abs(day() - maps["t2"]).max()) if "t2" in maps else 0.0
+res["on_t2_err"] = float(np.abs(kit.image_rgb(DAY) - maps["t2"]).max()) if "t2" in maps else 0.0
 scene.frame_set(3)
 p.preview_denoised = False                           # swap in place while the preview runs
-res["off_F01_err"] = float(np.abs(stack_tile0() - maps["F01"]).max())
-res["off_t3_err"] = float(np.abs(day() - maps["t3"]).max())
+res["off_F01_err"] = float(np.abs(kit.stack_tile0() - maps["F01"]).max())
+res["off_t3_err"] = float(np.abs(kit.image_rgb(DAY) - maps["t3"]).max())
 res["error"] = p.last_error
 p.preview_denoised = True
-res["back_F01_err"] = float(np.abs(stack_tile0() - 0.5 * maps["F01"]).max())
+res["back_F01_err"] = float(np.abs(kit.stack_tile0() - 0.5 * maps["F01"]).max())
 kit.dump(res, out / "result.json")

@@ -38,11 +38,7 @@ def keys():
 
 
 def day_pixels():
-    img = bpy.data.images["Lightloop daylight"]
-    px = np.empty(img.size[0] * img.size[1] * 4, dtype=np.float32)
-    img.pixels.foreach_get(px)
-    # Blender's rows run bottom-up; the EXR arrays top-down
-    return px.reshape(img.size[1], img.size[0], 4)[::-1, :, :3], img.get("lightloop_frame")
+    return kit.image_rgb("Lightloop daylight"), bpy.data.images["Lightloop daylight"].get("lightloop_frame")
 
 
 k0 = keys()
@@ -88,12 +84,7 @@ res["reload"]["day_frame"] = frame
 res["reload"]["day_err"] = float(np.abs(px - maps["t3"]).max())
 res["reload"]["keys_err"] = float(np.abs(keys() - k1).max())
 # the lightmap stack (not saved in the file) was rebuilt on load: tile 0 is F01's lightmap
-stack = bpy.data.images["Lightloop lightmaps"]
-spx = np.empty(stack.size[0] * stack.size[1] * 4, dtype=np.float32)
-stack.pixels.foreach_get(spx)
-spx = spx.reshape(stack.size[1], stack.size[0], 4)
-R = kit.RES
-res["reload"]["stack_err"] = float(np.abs(spx[1:R + 1, 1:R + 1, :3] - maps["F01"][::-1]).max())
+res["reload"]["stack_err"] = float(np.abs(kit.stack_tile0() - maps["F01"]).max())
 res["reload"]["simulate"] = sorted(bpy.ops.lightloop.simulate())
 res["reload"]["keys_err_after_sim"] = float(np.abs(keys() - k1).max())
 bpy.ops.lightloop.preview_lightmaps()
