@@ -403,6 +403,20 @@ def atomic_write_text(path: str | os.PathLike, text: str) -> None:
     atomic_write_bytes(path, text.encode("utf-8"))
 
 
+def swap_in_dir(staged: str | os.PathLike, dest: str | os.PathLike) -> None:
+    """Put the complete directory ``staged`` at ``dest`` by renames; an existing ``dest`` is
+    moved aside first and removed only once the new one is in place, so a crash never leaves
+    a half-written directory where a good one was."""
+    staged, dest = Path(staged), Path(dest)
+    if dest.exists():
+        old = dest.with_name(f".{dest.name}.old-{os.getpid()}")
+        os.replace(dest, old)
+        os.replace(staged, dest)
+        shutil.rmtree(old, ignore_errors=True)
+    else:
+        os.replace(staged, dest)
+
+
 def save_bundle(bundle: Bundle, path: str | os.PathLike, *, lightmaps_from: str | os.PathLike | None = None) -> Path:
     """Validate, then write ``bundle`` to directory ``path`` atomically.
 
@@ -421,13 +435,7 @@ def save_bundle(bundle: Bundle, path: str | os.PathLike, *, lightmaps_from: str 
         src_lm = Path(lightmaps_from) if lightmaps_from else dest / LIGHTMAPS
         if src_lm.is_dir() and src_lm.resolve() != (tmp / LIGHTMAPS).resolve():
             shutil.copytree(src_lm, tmp / LIGHTMAPS)
-        if dest.exists():
-            old = dest.with_name(f".{dest.name}.old-{os.getpid()}")
-            os.replace(dest, old)
-            os.replace(tmp, dest)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            os.replace(tmp, dest)
+        swap_in_dir(tmp, dest)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise

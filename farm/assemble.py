@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from ..controller.bundle import Bundle, Fixture, Sensor, normalise, save_bundle
+from ..controller.bundle import Bundle, Fixture, Sensor, normalise, save_bundle, swap_in_dir
 from .denoise import METHOD as DENOISE_METHOD, denoise_kinds, denoised_rel
 from .photometry import BAKE_TO_LUX, RAW_TO_LUX
 from .plan import CODE_VERSION, _safe
@@ -159,13 +159,7 @@ def assemble(spec: RoomSpec, room: dict[str, Any], tasks: list[dict[str, Any]], 
             if entry:
                 for rel in list(entry.get("fixtures", {}).values()) + [t for t in entry.get("times", []) if t]:
                     _link(cache / rel, inner / rel)
-        if out.exists():
-            old = out.with_name(f".{out.name}.old-{os.getpid()}")
-            os.replace(out, old)
-            os.replace(inner, out)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            os.replace(inner, out)
+        swap_in_dir(inner, out)
     finally:
         shutil.rmtree(stage, ignore_errors=True)
     return out
