@@ -547,9 +547,10 @@ class Page:
         src = self.plot("shade_energy.png", [d / "shade.npz", d / "meta.json"],
                         lambda p: plots.plot_shade(obj, n_ub, [float(x) for x in paper], p))
         h.append(f"<p class='note'>Room <b>{esc(meta.get('room', ''))}</b>: {esc(meta.get('bundle_note', ''))}. "
-                 "Each row scales every daylight basis of the bundle as baked by a factor (a neutral "
-                 "screen, or raising the room's own screens: light transport is linear, so this is "
-                 "exact and needs no re-bake). Each row "
+                 "Each row scales every daylight basis of the bundle as baked by a factor (a further "
+                 "neutral filter on the glazing, or raising the room's own screens where those are "
+                 "plain filters: light transport is linear, so this is exact and needs no re-bake). "
+                 "Each row "
                  "runs the Exp-1e aUb series and Exp-1f with the paper's law (30 iterations per step); "
                  "in brackets, the converged optimum of J at every third working-hours step (no "
                  f"controller lag). {meta['seconds']:.1f} s in all.</p>")

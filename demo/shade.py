@@ -43,7 +43,8 @@ from . import experiments as X
 from . import metrics, pipeline
 
 #: Daylight multipliers tried, relative to the bundle as baked (1). A bundle whose windows all
-#: carry one interior screen (``farm.daylight.windows``) also gets "screens raised", 1 / Tv.
+#: carry one plain (non-diffusing, non-reflecting) interior screen (``farm.daylight.windows``)
+#: also gets "screens raised", 1 / Tv.
 SHADE_TAUS = (1.0, 0.3, 0.1, 0.03)
 #: The Exp-1e aUb series (paper Table 2), then Exp-1f.
 SHADE_A_UB = (0.001, 0.01, 0.1, 1.0)
@@ -59,8 +60,14 @@ def shade_factors(bundle: Bundle) -> list[tuple[float, str]]:
     """
     rows = [(t, "as baked" if t == 1.0 else f"x {t:g}") for t in SHADE_TAUS]
     wins = (((bundle.extra.get("farm") or {}).get("daylight") or {}).get("windows")) or []
-    screens = {round(float(w.get("screen_transmittance", 1.0)), 9) for w in wins if isinstance(w, dict)}
-    if len(screens) == 1 and 0.0 < (tv := screens.pop()) < 1.0:
+    wins = [w for w in wins if isinstance(w, dict)]
+    screens = {round(float(w.get("screen_transmittance", 1.0)), 9) for w in wins}
+    # raising a screen is a pure scale of D only for a plain filter: one that scatters
+    # (openness < Tv) or reflects also reshapes the daylight and C, which needs a re-bake
+    plain = all(float(w.get("screen_openness", w.get("screen_transmittance", 1.0)))
+                >= float(w.get("screen_transmittance", 1.0)) - 1e-12
+                and float(w.get("screen_reflectance", 0.0)) == 0.0 for w in wins)
+    if plain and len(screens) == 1 and 0.0 < (tv := screens.pop()) < 1.0:
         rows = [(1.0 / tv, f"screens raised (x {1.0 / tv:.3g})")] + rows[:-1]
     return rows
 

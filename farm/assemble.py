@@ -203,7 +203,9 @@ def _daylight_summary(spec: RoomSpec, tasks: list[dict[str, Any]], T: int) -> di
             "precipitable_water_cm": getattr(dl, "precipitable_water_cm", None),
             "ground_reflectance": ground,
             "windows": [{"wall": w.wall, "transmittance": w.transmittance,
-                         "screen_transmittance": w.screen_transmittance} for w in spec.windows],
+                         "screen_transmittance": w.screen_transmittance,
+                         "screen_openness": w.openness,
+                         "screen_reflectance": w.screen_reflectance} for w in spec.windows],
             "per_time": per}
 
 

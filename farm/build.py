@@ -11,8 +11,9 @@ What the file holds (a user can open and edit it):
   ``lightloop_fixture`` (id), ``lightloop_power_w``, ``lightloop_kind``.
 * ``Sensors``: one empty per sensor (a Single Arrow pointing where it looks, local +Z),
   custom property ``lightloop_sensor`` (id) and its model settings.
-* ``Daylight``: the Sun lamp (angle 0.526 deg), glazing panes (Transparent BSDF of the
-  window's transmittance) and light portals in every window; the World is a Nishita sky
+* ``Daylight``: the Sun lamp (angle 0.526 deg), glazing panes (``render.screen_material``:
+  a Transparent BSDF of glazing x screen, plus, for a diffusing screen, a Translucent and a
+  Diffuse BSDF) and light portals in every window; the World is a Nishita sky
   with its own sun disc off; for a room with windows, ``lightloop_ground``: a grey diffuse
   ground of ``daylight.ground_reflectance`` (default 0.2) at floor level around the room,
   20 km out (it hides the Nishita sky's bright band below the horizon and reflects the
@@ -110,7 +111,8 @@ def build_room(spec: RoomSpec, blend_path: str | os.PathLike, *, lightmap_px: in
     for i, w in enumerate(spec.windows):
         c, n, u = window_frame(w, W, L)
         # glazing pane in the wall plane, portal 1 cm outside it, both facing in
-        pane_m = R.transparent_material(f"glazing_{i:02d}", w.total_transmittance)
+        pane_m = R.screen_material(f"glazing_{i:02d}", w.transmittance, w.screen_transmittance,
+                                   w.openness, w.screen_reflectance)
         hw, hh = w.size[0] / 2, w.size[1] / 2
         corners = []
         for a, b in ((-hw, -hh), (hw, -hh), (hw, hh), (-hw, hh)):
@@ -118,6 +120,8 @@ def build_room(spec: RoomSpec, blend_path: str | os.PathLike, *, lightmap_px: in
         pane = R.mesh_object(f"glazing_{i:02d}", [corners], [pane_m], [0], cols["Daylight"])
         pane["lightloop_glazing"] = w.transmittance
         pane["lightloop_screen"] = w.screen_transmittance
+        pane["lightloop_screen_openness"] = w.openness
+        pane["lightloop_screen_reflectance"] = w.screen_reflectance
         if w.portal:
             loc = tuple(c[k] - 0.01 * n[k] for k in range(3))
             po = R.portal(f"portal_{i:02d}", location=loc, inward=n, size=w.size, coll=cols["Daylight"])

@@ -144,6 +144,58 @@ def transparent_material(name: str, transmittance: float) -> Any:
     return mat
 
 
+def screen_material(name: str, glazing: float, tv: float, openness: float | None = None,
+                    reflectance: float = 0.0) -> Any:
+    """Glazing with an interior solar screen (roller shade), all neutral.
+
+    Closures, summed (``Add Shader``): a Transparent BSDF of ``glazing * openness`` (the
+    weave's open area: the sun stays a direct light through it, so a sun patch keeps its
+    sharp edge), a Translucent BSDF of ``glazing * (tv - openness)`` (the light the fabric
+    scatters: Lambertian transmission, so the screen glows) and a Diffuse BSDF of
+    ``reflectance`` (the room side returns that part of the light reaching it; Cycles'
+    BSDFs are two-sided, so the outside face reflects the same part of the sun back out,
+    where only the ground sees it). ``openness`` defaults to ``tv`` (a non-diffusing
+    screen); then, with no reflectance, this is exactly :func:`transparent_material` of
+    ``glazing * tv`` (the same node tree, so such rooms bake as before).
+    """
+    g, tv = float(glazing), float(tv)
+    o = tv if openness is None else float(openness)
+    rho = float(reflectance)
+    if not (0.0 <= o <= tv + 1e-12 and 0.0 <= rho and rho + tv <= 1.0 + 1e-12 and 0 <= g <= 1):
+        raise ValueError(f"screen_material {name!r}: need 0 <= openness ({o}) <= tv ({tv}), "
+                         f"reflectance ({rho}) + tv <= 1 and 0 <= glazing ({g}) <= 1")
+    if o >= tv and rho == 0.0:
+        return transparent_material(name, g * tv)
+    mat, nt, out = _node_material(name)
+    parts = []
+    for kind, value in (("ShaderNodeBsdfTransparent", g * o),
+                        ("ShaderNodeBsdfTranslucent", g * max(0.0, tv - o)),
+                        ("ShaderNodeBsdfDiffuse", rho)):
+        if value <= 0.0:
+            continue
+        node = nt.nodes.new(kind)
+        node.inputs["Color"].default_value = (value, value, value, 1.0)
+        if kind == "ShaderNodeBsdfDiffuse":
+            node.inputs["Roughness"].default_value = 0.0
+        parts.append(node.outputs["BSDF"])
+    if not parts:  # an opaque black screen
+        node = nt.nodes.new("ShaderNodeBsdfTransparent")
+        node.inputs["Color"].default_value = (0.0, 0.0, 0.0, 1.0)
+        parts.append(node.outputs["BSDF"])
+    acc = parts[0]
+    for nxt in parts[1:]:
+        add = nt.nodes.new("ShaderNodeAddShader")
+        nt.links.new(acc, add.inputs[0])
+        nt.links.new(nxt, add.inputs[1])
+        acc = add.outputs["Shader"]
+    nt.links.new(acc, out.inputs["Surface"])
+    mat["lightloop_transmittance"] = g * tv
+    mat["lightloop_direct_transmittance"] = g * o
+    mat["lightloop_diffuse_transmittance"] = g * max(0.0, tv - o)
+    mat["lightloop_screen_reflectance"] = rho
+    return mat
+
+
 def collection(name: str, parent: Any = None) -> Any:
     bpy = _bpy()
     col = bpy.data.collections.get(name)

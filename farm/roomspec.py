@@ -74,8 +74,13 @@ class Window:
     ``center = (u, z)``: ``u`` runs along the wall (room x for the +-y walls, room y for the
     +-x walls), ``z`` is the height of the window centre; ``size = (width, height)``.
     ``screen_transmittance`` is the visible transmittance ``Tv`` of an interior solar screen
-    (roller shade) kept down in daytime, 1 for none. The pane transmits
-    ``transmittance * screen_transmittance``, neutral and non-diffusing (docs/rooms.md).
+    (roller shade) kept down in daytime, 1 for none. Of that ``Tv`` the part
+    ``screen_openness`` (the weave's open area, default ``Tv``: a non-diffusing screen)
+    passes straight through and the rest, ``Tv - openness``, is scattered diffusely
+    (Lambertian transmission); ``screen_reflectance`` is the diffuse reflectance of its
+    room side (default 0: light reaching the pane leaves or is absorbed). All neutral.
+    The glazing's ``transmittance`` multiplies both transmitted parts (docs/rooms.md,
+    "Windows and screens").
     """
 
     wall: str
@@ -84,11 +89,33 @@ class Window:
     transmittance: float = 0.7
     portal: bool = True
     screen_transmittance: float = 1.0
+    screen_openness: float | None = None
+    screen_reflectance: float = 0.0
 
     @property
     def total_transmittance(self) -> float:
-        """What the pane passes: glazing times screen."""
+        """What the pane passes in all (straight and scattered): glazing times screen."""
         return self.transmittance * self.screen_transmittance
+
+    @property
+    def openness(self) -> float:
+        """The screen's straight-through fraction (``screen_transmittance`` when not given)."""
+        return self.screen_transmittance if self.screen_openness is None else self.screen_openness
+
+    @property
+    def direct_transmittance(self) -> float:
+        """What the pane passes straight through (a sun patch keeps its sharp edge)."""
+        return self.transmittance * self.openness
+
+    @property
+    def diffuse_transmittance(self) -> float:
+        """What the pane passes scattered (Lambertian): glazing times ``Tv - openness``."""
+        return self.transmittance * max(0.0, self.screen_transmittance - self.openness)
+
+    @property
+    def diffusing(self) -> bool:
+        """True when the screen scatters or reflects (the pane is not a plain filter)."""
+        return self.diffuse_transmittance > 0.0 or self.screen_reflectance > 0.0
 
 
 @dataclass(frozen=True)
@@ -417,12 +444,27 @@ def parse_room(data: dict[str, Any], source: str = "<memory>") -> RoomSpec:
         f = f"windows[{i}]"
         if not isinstance(wt, dict):
             raise r.err(f, "expected a table with wall, center, size")
-        r.unknown(wt, f, {"wall", "center", "size", "transmittance", "screen_transmittance", "portal"})
+        r.unknown(wt, f, {"wall", "center", "size", "transmittance", "screen_transmittance",
+                          "screen_openness", "screen_reflectance", "portal"})
         wall = r.str_(wt, f, "wall", choices=WALLS)
         c = r.vec(wt, f, "center", 2, length=True)
         s = r.vec(wt, f, "size", 2, length=True, positive=True)
         tr = r.num(wt, f, "transmittance", 0.7, lo=0.0, hi=1.0)
         screen = r.num(wt, f, "screen_transmittance", 1.0, lo=0.0, hi=1.0)
+        openness = r.num(wt, f, "screen_openness", None, lo=0.0, hi=1.0)
+        if openness is not None and openness > screen + 1e-12:
+            raise r.err(f + ".screen_openness",
+                        f"the straight-through part ({openness:g}) cannot exceed the screen's "
+                        f"whole visible transmittance screen_transmittance = {screen:g}; give "
+                        f"screen_openness <= screen_transmittance (or leave it out: a "
+                        f"non-diffusing screen)")
+        refl = r.num(wt, f, "screen_reflectance", 0.0, lo=0.0, hi=1.0)
+        if refl + screen > 1.0 + 1e-12:
+            raise r.err(f + ".screen_reflectance",
+                        f"reflectance {refl:g} plus transmittance {screen:g} exceeds 1 (a screen "
+                        f"cannot return more light than reaches it); lower one of them"
+                        + (" (a window without a screen, screen_transmittance = 1, reflects "
+                           "nothing: leave screen_reflectance out)" if screen == 1.0 else ""))
         portal = wt.get("portal", True)
         if not isinstance(portal, bool):
             raise r.err(f + ".portal", f"expected true or false, got {portal!r}")
@@ -431,7 +473,7 @@ def parse_room(data: dict[str, Any], source: str = "<memory>") -> RoomSpec:
                 or c[1] - s[1] / 2 < -1e-9 or c[1] + s[1] / 2 > H + 1e-9:
             raise r.err(f, f"window (center {list(c)}, size {list(s)} m) does not fit in wall "
                         f"{wall} ({span:.3f} m wide, {H:.3f} m high); move or shrink it")
-        windows.append(Window(wall, c, s, tr, portal, screen))  # type: ignore[arg-type]
+        windows.append(Window(wall, c, s, tr, portal, screen, openness, refl))  # type: ignore[arg-type]
     _check_window_overlap(r, windows)
 
     # furniture ------------------------------------------------------------------------

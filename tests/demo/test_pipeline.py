@@ -281,3 +281,11 @@ def test_shade_factors_raise_a_recorded_screen():
     assert [f for f, _ in rows[1:]] == list(SHADE_TAUS[:-1])
     b.extra["farm"]["daylight"]["windows"] = [{"screen_transmittance": 0.05}, {"screen_transmittance": 1.0}]
     assert [f for f, _ in shade_factors(b)] == list(SHADE_TAUS)   # mixed screens: no single row
+    # a screen that scatters or reflects reshapes the daylight: raising it is not a scale of D
+    for w in ({"screen_transmittance": 0.05, "screen_openness": 0.02, "screen_reflectance": 0.0},
+              {"screen_transmittance": 0.05, "screen_openness": 0.05, "screen_reflectance": 0.3}):
+        b.extra["farm"]["daylight"]["windows"] = [w] * 2
+        assert [f for f, _ in shade_factors(b)] == list(SHADE_TAUS)
+    b.extra["farm"]["daylight"]["windows"] = [{"screen_transmittance": 0.05, "screen_openness": 0.05,
+                                               "screen_reflectance": 0.0}] * 2
+    assert "screens raised" in shade_factors(b)[0][1]
