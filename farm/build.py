@@ -38,7 +38,7 @@ from typing import Any
 from . import render as R
 from .geometry import room_parts, window_frame
 from .photometry import lumens_to_watts
-from .roomspec import RoomSpec, spec_to_json
+from .roomspec import RoomSpec, has_ground, spec_to_json
 
 ATLAS_UV = "lightloop_atlas"
 
@@ -128,8 +128,8 @@ def build_room(spec: RoomSpec, blend_path: str | os.PathLike, *, lightmap_px: in
             # orient the portal's local X along the wall so its size matches the window
             _align_x(po, u, n)
 
-    if spec.windows:
-        R.ground_plane("lightloop_ground", (0.0, 0.0, W, L), reflectance=ground_reflectance(spec),
+    if (rho_g := has_ground(spec)) is not None:
+        R.ground_plane("lightloop_ground", (0.0, 0.0, W, L), reflectance=rho_g,
                        z=0.0, coll=cols["Daylight"])
     R.sun_lamp("lightloop_sun", coll=cols["Daylight"])
     scene.world = bpy.data.worlds.new("lightloop_world")
@@ -155,11 +155,6 @@ def build_room(spec: RoomSpec, blend_path: str | os.PathLike, *, lightmap_px: in
     save_blend(blend_path)
     desc["nishita"] = sky_table_json(sky_key_of(spec))
     return desc
-
-
-def ground_reflectance(spec: RoomSpec) -> float:
-    """The ground outside a built room's windows (``daylight.ground_reflectance``, 0.2)."""
-    return float(getattr(spec.daylight, "ground_reflectance", 0.2)) if spec.daylight else 0.2
 
 
 def sky_key_of(spec: RoomSpec) -> dict[str, float] | None:
@@ -290,7 +285,8 @@ def describe_scene(scene: Any, name: str) -> dict[str, Any]:
 
 
 def scan_user_blend(src: str | os.PathLike, dst: str | os.PathLike, *, lightmap_px: int,
-                    name: str, sky: dict[str, float] | None = None) -> dict[str, Any]:
+                    name: str, sky: dict[str, float] | None = None,
+                    ground: float | None = None) -> dict[str, Any]:
     """Prepare a user's own .blend for baking; save it as ``dst``; describe it.
 
     * fixtures: lights (area/point/spot) or emissive meshes in a collection ``Fixtures``,
@@ -301,8 +297,11 @@ def scan_user_blend(src: str | os.PathLike, dst: str | os.PathLike, *, lightmap_
       (Blender's Lightmap Pack over all of them together) if it lacks one, and a grey
       diffuse material if it has none;
     * a hidden ``lightloop_sun`` Sun lamp is added if missing (daylight tasks aim it);
-    * no ground is added (model your own surroundings); with ``sky`` (the spec's
-      ``farm.sun.nishita_key``) ``room.json`` gets the Nishita table for the sky strength.
+    * with ``ground`` (a reflectance: the spec's ``daylight.ground = true``) a grey ground
+      ``lightloop_ground`` is added at the lowest point of the room surfaces, around (not
+      under) their footprint, never baked; without it none (model your own surroundings);
+    * with ``sky`` (the spec's ``farm.sun.nishita_key``) ``room.json`` gets the Nishita
+      table for the sky strength.
     The user's file itself is never modified.
     """
     import bpy
@@ -369,6 +368,13 @@ def scan_user_blend(src: str | os.PathLike, dst: str | os.PathLike, *, lightmap_
         sun.hide_render = True
     if scene.world is None:
         scene.world = bpy.data.worlds.new("lightloop_world")
+    if ground is not None:
+        lo, hi = describe_scene(scene, name=name)["bounds"]
+        old_g = scene.objects.get("lightloop_ground")
+        if old_g is not None:  # a file saved from an earlier scan: replace, do not stack
+            bpy.data.objects.remove(old_g)
+        R.ground_plane("lightloop_ground", (lo[0], lo[1], hi[0], hi[1]), reflectance=ground,
+                       z=lo[2], coll=R.collection("Daylight"))
     desc = describe_scene(scene, name=name)
     desc["lightmap_px"] = lightmap_px
     desc["source_blend"] = str(src)

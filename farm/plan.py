@@ -40,7 +40,7 @@ from typing import Any
 
 from .denoise import denoised_path, should_denoise
 from .quality import ANGLE_EDGES_DEG, Quality
-from .roomspec import RoomSpec, spec_to_json
+from .roomspec import RoomSpec, has_ground, spec_to_json
 from .sensors import ortho_frame
 
 CODE_VERSION = "4"
@@ -124,9 +124,11 @@ def stage1(spec: RoomSpec, spec_data: dict[str, Any] | None, q: Quality, cache: 
     if spec.blend:
         key = {"blend_sha256": file_hash(spec.blend), "lightmap_px": q.lightmap_px, "name": spec.name,
                "sky": sky, "daylight_scene": DAYLIGHT_SCENE_VERSION}
-        return _task("scan", "scan", key, outs, cache,
-                     {"source_blend": spec.blend, "lightmap_px": q.lightmap_px, "name": spec.name,
-                      "sky": sky}, q)
+        params = {"source_blend": spec.blend, "lightmap_px": q.lightmap_px, "name": spec.name,
+                  "sky": sky}
+        if (ground := has_ground(spec)) is not None:  # only then, so older caches stay valid
+            key["ground"] = params["ground"] = ground
+        return _task("scan", "scan", key, outs, cache, params, q)
     key = {"spec": spec_to_json(spec), "atlas": [q.lightmap_px, q.gutter_px],
            "daylight_scene": DAYLIGHT_SCENE_VERSION}
     return _task("build", "build", key, outs, cache,
@@ -174,9 +176,7 @@ def sun_for_times(spec: RoomSpec, room: dict[str, Any] | None = None) -> list[di
                              "table (made by an older farm); delete the bake cache's room.json "
                              "and bake again")
         table = NishitaTable.from_json(room["nishita"])
-    ground = None
-    if not spec.blend and spec.windows:
-        ground = float(getattr(spec.daylight, "ground_reflectance", 0.2))
+    ground = has_ground(spec)
     out: list[dict[str, Any] | None] = []
     for st in sun_states(times, spec.site, spec.daylight, nishita=table):
         if not st.is_day:

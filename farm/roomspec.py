@@ -196,7 +196,10 @@ class Daylight:
     # (farm/efficacy.py); a number fixes it (lm/W)
     beam_efficacy_lm_per_w: float | None = None
     precipitable_water_cm: float = 1.0  # Solis clear sky and Perez efficacies
-    ground_reflectance: float = 0.2  # the diffuse ground outside the windows (built rooms)
+    ground_reflectance: float = 0.2  # the diffuse ground outside the windows
+    # add that ground? None: yes for a built room with windows, no for a user's .blend
+    # (which may model its own surroundings); True/False force it (see has_ground)
+    ground: bool | None = None
 
 
 @dataclass(frozen=True)
@@ -597,7 +600,7 @@ def parse_room(data: dict[str, Any], source: str = "<memory>") -> RoomSpec:
     if dt_:
         r.unknown(dt_, "daylight", {"date", "start", "step_minutes", "count", "air_density",
                                     "dust_density", "ozone_density", "beam_efficacy_lm_per_w",
-                                    "precipitable_water_cm", "ground_reflectance"})
+                                    "precipitable_water_cm", "ground_reflectance", "ground"})
         if site is None:
             raise r.err("daylight", "a daylight schedule needs a [site] (latitude, longitude, "
                         "timezone)")
@@ -609,6 +612,10 @@ def parse_room(data: dict[str, Any], source: str = "<memory>") -> RoomSpec:
         start = r.str_(dt_, "daylight", "start", "00:00")
         if not re.fullmatch(r"([01]\d|2[0-3]):[0-5]\d", start):
             raise r.err("daylight.start", f"{start!r}: write the local start time as \"HH:MM\"")
+        ground = dt_.get("ground")
+        if ground is not None and not isinstance(ground, bool):
+            raise r.err("daylight.ground", f"expected true or false, got {ground!r} (leave it out "
+                        "for the default: a ground for built rooms with windows, none for a .blend)")
         cnt = dt_.get("count", 144)
         if isinstance(cnt, bool) or not isinstance(cnt, int) or cnt < 0:
             raise r.err("daylight.count", f"expected a whole number >= 0, got {cnt!r}")
@@ -623,7 +630,8 @@ def parse_room(data: dict[str, Any], source: str = "<memory>") -> RoomSpec:
                             precipitable_water_cm=r.num(dt_, "daylight", "precipitable_water_cm",
                                                         1.0, lo=0, lo_open=True, hi=10.0),
                             ground_reflectance=r.num(dt_, "daylight", "ground_reflectance", 0.2,
-                                                     lo=0, hi=0.99))
+                                                     lo=0, hi=0.99),
+                            ground=ground)
 
     # views ----------------------------------------------------------------------------
     views = []
@@ -823,6 +831,20 @@ def _inside_xy(c: tuple[float, float], s: Vec3, facing_deg: float, W: float, L: 
     return c[0] - hx >= -1e-6 and c[0] + hx <= W + 1e-6 and c[1] - hy >= -1e-6 and c[1] + hy <= L + 1e-6
 
 
+def has_ground(spec: RoomSpec) -> float | None:
+    """The reflectance of the grey ground the farm adds around the room, or None for none.
+
+    ``daylight.ground`` decides; left out, a built room with windows gets one and a user's
+    .blend does not (model your own surroundings, or set ``ground = true``). A room without
+    a daylight schedule never does (no daylight bases to light).
+    """
+    dl = spec.daylight
+    if dl is None:
+        return None
+    want = dl.ground if dl.ground is not None else (not spec.blend and bool(spec.windows))
+    return float(dl.ground_reflectance) if want else None
+
+
 # ---------------------------------------------------------------------------------------
 # canonical JSON for hashing (see farm/plan.py)
 # ---------------------------------------------------------------------------------------
@@ -854,4 +876,4 @@ def sensor_from_json(d: dict[str, Any]) -> SensorSpec:
 
 __all__ = ["RoomSpec", "RoomSpecError", "Window", "Furniture", "FixtureSpec", "SensorSpec",
            "Site", "Daylight", "View", "NAMED_COLOURS", "load_room", "parse_room",
-           "resolve_room", "builtin_rooms", "auto_adjacency", "spec_to_json", "FT"]
+           "resolve_room", "builtin_rooms", "auto_adjacency", "spec_to_json", "has_ground", "FT"]

@@ -189,7 +189,7 @@ def task_scan(task: dict[str, Any]) -> dict[str, Any]:
 
     p = task["params"]
     desc = scan_user_blend(p["source_blend"], task["outputs"][0], lightmap_px=p["lightmap_px"],
-                           name=p["name"], sky=p.get("sky"))
+                           name=p["name"], sky=p.get("sky"), ground=p.get("ground"))
     atomic_write_text(task["outputs"][1], json.dumps(desc, indent=1) + "\n")
     return {"fixtures": len(desc["fixtures"]), "sensors": len(desc["sensors"])}
 

@@ -70,6 +70,38 @@ def test_ground_reflectance_parses_with_a_default_and_a_clear_error(tiny_data):
     assert parse_room(d).daylight.ground_reflectance == 0.35
 
 
+def test_daylight_ground_switch_decides_who_gets_a_ground(tiny_data, tmp_path):
+    """Left out: built rooms with windows get the ground, a user's .blend does not;
+    ``ground = true/false`` forces it; no daylight schedule, no ground."""
+    from lightloop.farm.roomspec import has_ground
+
+    assert has_ground(parse_room(tiny_data)) == 0.2
+    d = json.loads(json.dumps(tiny_data))
+    d["daylight"]["ground"] = False
+    assert has_ground(parse_room(d)) is None
+    d["daylight"]["ground"] = "yes"
+    with pytest.raises(RoomSpecError, match=r"daylight\.ground'.*true or false"):
+        parse_room(d)
+    d = json.loads(json.dumps(tiny_data))
+    del d["daylight"]
+    assert has_ground(parse_room(d)) is None
+    # a user's .blend with a site and a schedule
+    (tmp_path / "mine.blend").write_bytes(b"BLENDER")
+    spec_txt = ('name = "mine"\nblend = "mine.blend"\n[site]\nlatitude = 42.7\nlongitude = -73.7\n'
+                'timezone = "America/New_York"\n[daylight]\ndate = "2013-06-01"\n')
+    (tmp_path / "mine.toml").write_text(spec_txt)
+    assert has_ground(load_room(tmp_path / "mine.toml")) is None
+    (tmp_path / "mine.toml").write_text(spec_txt + "ground = true\nground_reflectance = 0.3\n")
+    spec = load_room(tmp_path / "mine.toml")
+    assert has_ground(spec) == 0.3
+    # the scan task carries it (and re-runs when it changes); without it the key is as before
+    t1 = plan.stage1(spec, None, get_quality("draft"), tmp_path / "c")
+    assert t1["kind"] == "scan" and t1["params"]["ground"] == 0.3
+    (tmp_path / "mine.toml").write_text(spec_txt)
+    t0 = plan.stage1(load_room(tmp_path / "mine.toml"), None, get_quality("draft"), tmp_path / "c")
+    assert "ground" not in t0["params"] and t0["hash"] != t1["hash"]
+
+
 def _fake_room(spec):
     from lightloop.farm.sun import NISHITA_NODES_DEG, NishitaTable, nishita_key
 
@@ -245,3 +277,42 @@ def test_built_pane_passes_glazing_times_screen(tmp_path):
     bsdf = next(n for n in mat.node_tree.nodes if n.bl_idname == "ShaderNodeBsdfTransparent")
     assert tuple(bsdf.inputs["Color"].default_value)[:3] == pytest.approx((0.7 * 0.25,) * 3)
     assert pane["lightloop_glazing"] == pytest.approx(0.7) and pane["lightloop_screen"] == pytest.approx(0.25)
+
+
+@pytest.mark.bpy
+def test_a_users_blend_gets_the_ground_only_when_asked(tmp_path):
+    """``scan_user_blend(ground=rho)`` adds the farm's ground at the lowest point of the
+    room surfaces, around their footprint, outside the atlas; a re-scan replaces it."""
+    pytest.importorskip("bpy")
+    import bpy
+
+    from lightloop.farm import render as R
+    from lightloop.farm.build import scan_user_blend
+
+    R.reset_scene()
+    faces = [[(0, 0, 0.5), (0, 2, 0.5), (3, 2, 0.5), (3, 0, 0.5)],
+             [(0, 0, 3.0), (3, 0, 3.0), (3, 2, 3.0), (0, 2, 3.0)]]
+    R.mesh_object("slabs", faces, [R.diffuse_material("g", (0.5,) * 3)], [0, 0], R.collection("Walls"))
+    R.area_light("lamp", location=(1.5, 1.0, 2.9), direction=(0, 0, -1), size=(0.4, 0.4),
+                 power_w=5, coll=R.collection("Fixtures"))
+    e = bpy.data.objects.new("sens", None)
+    R.collection("Sensors").objects.link(e)
+    e.location = (1.5, 1.0, 2.8)
+    src = tmp_path / "mine.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(src))
+
+    desc = scan_user_blend(src, tmp_path / "plain.blend", lightmap_px=32, name="mine")
+    assert bpy.data.objects.get("lightloop_ground") is None
+    desc = scan_user_blend(src, tmp_path / "room.blend", lightmap_px=32, name="mine", ground=0.3)
+    g = bpy.data.objects["lightloop_ground"]
+    assert g["lightloop_ground"] == pytest.approx(0.3)
+    assert "lightloop_ground" not in desc["atlas_objects"]
+    co = np.array([g.matrix_world @ v.co for v in g.data.vertices])
+    assert np.allclose(co[:, 2], 0.5)  # at the lowest room surface
+    inner = co[(np.abs(co[:, 0] - 1.5) <= 1.5 + 1e-6) & (np.abs(co[:, 1] - 1.0) <= 1.0 + 1e-6)]
+    assert len(inner) > 0 and np.all((np.abs(inner[:, 0] - 1.5) > 1.5 - 1e-6) |
+                                     (np.abs(inner[:, 1] - 1.0) > 1.0 - 1e-6))  # around, not under
+    # scanning the scanned file again does not stack a second ground
+    scan_user_blend(tmp_path / "room.blend", tmp_path / "again.blend", lightmap_px=32, name="mine",
+                    ground=0.3)
+    assert sum(1 for o in bpy.data.objects if "lightloop_ground" in o) == 1
