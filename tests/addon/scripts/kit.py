@@ -157,6 +157,38 @@ def enable_addon():
     lightloop.register()
 
 
+def open_session(path):
+    """Load the bundle at ``path``, build its scene, enable the add-on and point it at the
+    bundle (live update off, so each script runs the controller when it means to).
+    Returns ``(bundle, scene, props)``."""
+    import bpy
+
+    from lightloop.controller.bundle import load_bundle
+
+    bundle = load_bundle(path)
+    make_scene(bundle)
+    enable_addon()
+    scene = bpy.context.scene
+    p = scene.lightloop
+    p.live_update = False
+    p.bundle_path = str(path)
+    return bundle, scene, p
+
+
+def keyed_u(obj_name, frames):
+    """The add-on's keyed command ``lightloop_u`` of one object at each frame, (F, 3)."""
+    import bpy
+    import numpy as np
+
+    sc = bpy.context.scene
+    ob = sc.objects[obj_name]
+    vals = []
+    for f in frames:
+        sc.frame_set(f)
+        vals.append(list(ob["lightloop_u"]))
+    return np.array(vals)
+
+
 def env_dir():
     return Path(os.environ.get("LIGHTLOOP_TEST_DIR", "."))
 

@@ -11,7 +11,6 @@ import bpy  # noqa: E402
 import numpy as np  # noqa: E402
 
 import kit  # noqa: E402
-from lightloop.controller.bundle import load_bundle  # noqa: E402
 
 out = kit.env_dir()
 res = {}
@@ -26,13 +25,7 @@ kit.write_exr(path / "lightmaps" / "denoised" / "time_003.exr", 0.5 * maps["t3"]
 lm["denoised"] = {"fixtures": {"F01": "lightmaps/denoised/fixture_F01.exr"},
                   "times": ["lightmaps/denoised/time_003.exr" if i == 3 else "" for i in range(len(lm["times"]))]}
 (path / "manifest.json").write_text(json.dumps(man))
-bundle = load_bundle(path)
-kit.make_scene(bundle)
-kit.enable_addon()
-scene = bpy.context.scene
-p = scene.lightloop
-p.live_update = False
-p.bundle_path = str(path)
+bundle, scene, p = kit.open_session(path)
 bpy.ops.lightloop.simulate()
 
 

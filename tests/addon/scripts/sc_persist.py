@@ -9,18 +9,11 @@ import bpy  # noqa: E402
 import numpy as np  # noqa: E402
 
 import kit  # noqa: E402
-from lightloop.controller.bundle import load_bundle  # noqa: E402
 
 out = kit.env_dir()
 res = {}
 path, maps = kit.make_bundle(out / "data", seed=5)
-bundle = load_bundle(path)
-kit.make_scene(bundle)
-kit.enable_addon()
-scene = bpy.context.scene
-p = scene.lightloop
-p.live_update = False
-p.bundle_path = str(path)
+bundle, scene, p = kit.open_session(path)
 p.alpha_uc, p.alpha_ub = 1.0, 0.001
 bpy.ops.lightloop.simulate()
 bpy.ops.lightloop.preview_lightmaps()
@@ -28,13 +21,7 @@ frames = range(bundle.n_times)
 
 
 def keys():
-    sc = bpy.context.scene
-    ob = sc.objects["F02"]
-    vals = []
-    for f in frames:
-        sc.frame_set(f)
-        vals.append(list(ob["lightloop_u"]))
-    return np.array(vals)
+    return kit.keyed_u("F02", frames)
 
 
 def day_pixels():

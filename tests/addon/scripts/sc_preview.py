@@ -15,20 +15,13 @@ import bpy  # noqa: E402
 import numpy as np  # noqa: E402
 
 import kit  # noqa: E402
-from lightloop.controller.bundle import load_bundle  # noqa: E402
 from lightloop.controller.core import Weights  # noqa: E402
 from lightloop.controller.simulate import simulate  # noqa: E402
 
 out = kit.env_dir()
 res = {}
 path, maps = kit.make_bundle(out / "data", seed=3)
-bundle = load_bundle(path)
-kit.make_scene(bundle)
-kit.enable_addon()
-scene = bpy.context.scene
-p = scene.lightloop
-p.live_update = False
-p.bundle_path = str(path)
+bundle, scene, p = kit.open_session(path)
 p.alpha_uc, p.alpha_ub = 1.0, 0.01
 floor = scene.objects["Floor"]
 orig_mat = floor.material_slots[0].material.name

@@ -15,20 +15,13 @@ import bpy  # noqa: E402
 import numpy as np  # noqa: E402
 
 import kit  # noqa: E402
-from lightloop.controller.bundle import load_bundle  # noqa: E402
 from lightloop.controller.core import Weights  # noqa: E402
 from lightloop.controller.simulate import simulate  # noqa: E402
 
 out = kit.env_dir()
 res = {}
 path, _ = kit.make_bundle(out / "data")
-bundle = load_bundle(path)
-kit.make_scene(bundle)
-kit.enable_addon()
-scene = bpy.context.scene
-p = scene.lightloop
-p.live_update = False
-p.bundle_path = str(path)
+bundle, scene, p = kit.open_session(path)
 p.alpha_uc, p.alpha_ub, p.alpha_e = 1.0, 0.001, 0.0
 p.iterations = 30
 scene["lightloop_u_OLD"] = [1.0, 1.0, 1.0]          # left from a bundle with other fixtures
@@ -47,12 +40,7 @@ def direct(alpha_ub):
 
 
 def keyed(fid_obj):
-    ob = scene.objects[fid_obj]
-    vals = []
-    for f in frames:
-        scene.frame_set(f)
-        vals.append(list(ob["lightloop_u"]))
-    return np.array(vals)
+    return kit.keyed_u(fid_obj, frames)
 
 
 def light_product():
