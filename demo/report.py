@@ -106,9 +106,15 @@ def exp1_findings(runs: dict[str, metrics.Run]) -> list[tuple[str, bool]]:
         en = [metrics.pct_of(runs[k], runs["exp1a"], W) for k in series]
         falls = all(b <= a * 1.02 + 1e-6 for a, b in zip(sp, sp[1:])) and sp[-1] < sp[0]
         rises = en[-1] >= en[0] and all(b >= a - 1.0 for a, b in zip(en, en[1:]))
+        why = ("" if rises else
+               " Energy does not rise here: the brightness term's gradient sums to zero over the "
+               "fixtures, so it only moves light between them, and in this room's transport that "
+               "leaves the total almost unchanged (the Daylight what-if section tests it at other "
+               "daylight levels and at the optimum; docs/demo.md, \"Uniformity and energy\", "
+               "derives it).")
         f.append(("As aUb rises (" + ", ".join(series) + ") the neighbour brightness spread falls ("
                   + " > ".join(f"{s:.3f}" for s in sp) + ") while energy rises ("
-                  + " < ".join(f"{e:.0f} %" for e in en) + ").", falls and rises))
+                  + " \u2192 ".join(f"{e:.1f} %" for e in en) + ")." + why, falls and rises))
     if "exp1e-0.001" in runs and "exp1a" in runs:
         r = runs["exp1e-0.001"]
         sf = (r.meta.get("sun_fixture_07") or {})
