@@ -140,6 +140,30 @@ def neighbour_colour_spread(u: np.ndarray, adjacency: np.ndarray) -> np.ndarray:
     return np.sqrt((diff ** 2).sum(axis=-1).mean(axis=-1))
 
 
+def equal_dimming_curvature(C: np.ndarray) -> float:
+    """``lambda_1 = mean_k ||C 1_k||^2 / N``: the quality term's curvature along "dim every
+    fixture's channel k by the same amount" (``1_k`` selects channel k of every fixture).
+
+    Dimming every channel of every fixture by ``delta`` raises ``muQ`` by ``3 N lambda_1
+    delta^2`` (at the setpoint, where the residual is zero) and lowers ``aE muE`` by
+    ``aE 3 N e_bar delta``, so an equal dimming stops at :func:`equal_dimming_shift`. With
+    sensors that see the whole ceiling ``lambda_1`` is far above the curvature of a single
+    fixture (``diag C^T C``): dimming one fixture is cheap, dimming all of them is not.
+    """
+    C = np.asarray(C, dtype=float)
+    n = C.shape[1] // 3
+    lam = [float(np.sum(C[:, k::3].sum(axis=1) ** 2)) / n for k in range(3)]
+    return float(np.mean(lam))
+
+
+def equal_dimming_shift(lam1: float, a_E: float, e_bar: float = 1.0 / 3.0) -> float:
+    """``delta = aE e_bar / (2 lambda_1)``: the equal dimming at which the energy weight's
+    pull balances the quality term (exact for every fixture when ``C`` treats all fixtures
+    alike, e.g. a circulant ``C`` with equal energy weights; ``e_bar`` = 1/3 is the mean
+    channel weight of ``core.energy_weights``)."""
+    return float(a_E) * float(e_bar) / (2.0 * float(lam1))
+
+
 def setpoint_error(y: np.ndarray, y_des: np.ndarray) -> np.ndarray:
     """||y_t - y_des|| / ||y_des|| per step."""
     y = np.asarray(y, dtype=float)

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import html
 import json
+import math
 from pathlib import Path
 from typing import Any
 
@@ -396,26 +397,33 @@ class Page:
         return "\n".join(h)
 
     def energy_weight_sentence(self) -> str:
-        """Why Exp-1b (no daylight) differs: the energy weight against 2 C^T C, from the data."""
+        """Why Exp-1b (no daylight) differs: the energy weight against the quality term's
+        curvature for an equal dimming of every fixture (``metrics.equal_dimming_curvature``)."""
         if "exp1b" not in self.runs or "exp1a" not in self.runs:
             return ""
         r = self.runs["exp1b"]
+        lam = r.demo.get("equal_dimming_curvature")
         ctc = r.demo.get("ctc_diag_mean")
-        if ctc is None:
+        if lam is None or ctc is None:
             return ""
-        ctc = float(ctc)
+        lam, ctc = float(lam), float(ctc)
         a_e = X.BY_KEY["exp1b"].weights[2]
-        du = a_e * (1 / 3) / (2 * ctc)
+        du = metrics.equal_dimming_shift(lam, a_e)
         b1 = float(metrics.brightness(r.trace["u"][-1]).mean())
         b0 = float(metrics.brightness(self.runs["exp1a"].trace["u"][-1]).mean())
         paper_du = float(np.mean(X.UNIFORM_SETPOINT)) - float(np.mean((0.35, 0.40, 0.42)))
-        paper_ctc = a_e * (1 / 3) / (2 * paper_du)
+        paper_lam = a_e * (1 / 3) / (2 * paper_du)
         return (f"Exp-1b has no daylight, so its saving is set only by the energy weight against the "
-                f"light-quality term, whose curvature is 2 C^T C: with our transport (mean diagonal "
-                f"of C^T C = {ctc:.2f}) aE = {a_e:g} shifts each channel by about aE e / (2 diag C^T C) "
-                f"= {du:.3f} (our mean brightness {b0:.3f} -> {b1:.3f}); the paper's LED-35 moved by "
-                f"{paper_du:.2f}, which needs diag C^T C of about {paper_ctc:.2f}, i.e. a weaker "
-                "coupling of fixtures to sensors in the paper's normalisation than in ours.")
+                f"light-quality term. Dimming every fixture by the same amount costs quality with "
+                f"curvature lambda_1 = ||C 1||^2 / 3N = {lam:.3g} here (each sensor sees much of the "
+                f"ceiling; one fixture alone has diag C^T C = {ctc:.3g}), so aE = {a_e:g} stops an "
+                f"equal dimming at aE e / (2 lambda_1) = {du:.4f} per channel (our mean brightness "
+                f"{b0:.3f} -> {b1:.3f}: the rest comes from dimming some fixtures more than others, "
+                f"which costs less). The paper's LED-35 moved by {paper_du:.2f}, which needs lambda_1 "
+                f"of about {paper_lam:.2f}: readings about {math.sqrt(lam / paper_lam):.0f}x smaller "
+                "per unit of command than ours (the paper does not give its normalisation; ours "
+                "scales the largest entry of C to 1), so the paper's aE weighs much more against "
+                "light quality than the same number does here.")
 
     def full_sentence(self, rows: list[dict[str, Any]]) -> str:
         pairs = [(r["key"], r["pct_full"], r["paper"]["pct_full"]) for r in rows

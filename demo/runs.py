@@ -90,6 +90,7 @@ def run_experiment(bundle: Bundle, exp: X.Experiment, runs_dir: Path, *, source:
         "adjacency": bundle.adjacency_index,
         "full_on_w": np.float64(bundle.power_w.sum()), "power_w_fixture": bundle.power_w,
         "ctc_diag_mean": np.float64(np.mean(np.sum(bundle.C ** 2, axis=0))),
+        "equal_dimming_curvature": np.float64(metrics.equal_dimming_curvature(bundle.C)),
         "fixture_pos": np.array([f.position for f in bundle.fixtures], float),
         "fixture_size": np.array([f.size for f in bundle.fixtures], float),
     }

@@ -164,3 +164,25 @@ def _write_exr(path, img):
     out.open(str(path), oiio.ImageSpec(W, H, 3, "float"))
     out.write_image(np.ascontiguousarray(img.astype(np.float32)))
     out.close()
+
+
+def test_equal_dimming_shift_is_the_energy_weights_optimum_for_alike_fixtures():
+    """For a C that treats all fixtures alike (own gain a, crosstalk b to every other
+    sensor, channels independent) and equal energy weights, Exp-1b's optimum dims every
+    channel by aE e_bar / (2 lambda_1) with lambda_1 = (a + (N - 1) b)^2: the closed form
+    against the controller's own solver."""
+    from lightloop.controller.core import Weights, energy_weights, solve
+    from lightloop.demo import metrics as Mx
+
+    N, a, b, a_E = 6, 1.0, 0.3, 0.1
+    G = np.full((N, N), b) + (a - b) * np.eye(N)
+    C = np.kron(G, np.eye(3))
+    lam = Mx.equal_dimming_curvature(C)
+    assert lam == pytest.approx((a + (N - 1) * b) ** 2, rel=1e-12)
+    assert Mx.equal_dimming_curvature(np.kron(a * np.eye(N), np.eye(3))) == pytest.approx(a * a)
+    u_sp = np.tile([0.48, 0.5, 0.52], N)
+    e = energy_weights(None, N)
+    adj = [(i, i + 1) for i in range(N - 1)]
+    u, info = solve(C, np.zeros(3 * N), C @ u_sp, adj, e, Weights(0.0, 0.0, a_E), tol=1e-13)
+    assert info["converged"]
+    assert np.allclose(u_sp - u, Mx.equal_dimming_shift(lam, a_E), atol=1e-9)
