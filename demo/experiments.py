@@ -144,7 +144,7 @@ SECTION_TITLES = {
     "exp4": "Experiment 4: smart-space testbed, calibration",
     "video": "Day-long video (fixed camera)",
     "sweep": "Weight sweep: energy vs non-uniformity vs setpoint error",
-    "shade": "Daylight what-if: Exp-1e behind a neutral screen shade",
+    "shade": "Daylight what-if: Exp-1e with the daylight scaled",
 }
 #: The experiment the video shows (the paper's recommended design, Exp-1e with aUb = 0.001).
 VIDEO_EXPERIMENT = "exp1e-0.001"

@@ -130,7 +130,7 @@ def exp1_findings(runs: dict[str, metrics.Run]) -> list[tuple[str, bool]]:
 
 
 def shade_findings(obj: dict[str, np.ndarray], n_ub: int) -> list[tuple[str, bool]]:
-    """Findings of the screen what-if: lag or cost function, and where energy rises with aUb."""
+    """Findings of the daylight what-if: lag or cost function, and where energy rises with aUb."""
     f: list[tuple[str, bool]] = []
     # the controller's trend with aUb against the optimum's, at the same steps
     ctrl = obj["energy_at_opt_steps_pct"][:, :n_ub]
@@ -376,7 +376,7 @@ class Page:
                                         self.energy_weight_sentence()) if x)
             if "shade" in X.SECTIONS:
                 sent += (" The section \"" + X.SECTION_TITLES["shade"] + "\" below re-runs Exp-1e "
-                         "and Exp-1f with the daylight scaled by a screen shade, and checks whether "
+                         "and Exp-1f at other daylight levels, and checks whether "
                          "the energy trend with aUb is the controller's lag or the cost function's.")
         if sent:
             h.append(f"<p><b>Ours against the paper:</b> {esc(sent)}</p>")

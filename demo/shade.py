@@ -1,20 +1,20 @@
-"""Daylight what-if: Experiment 1e behind a neutral screen shade, and its converged optimum.
+"""Daylight what-if: Experiment 1e with the daylight scaled, and its converged optimum.
 
-Why this section exists. In our physically lit conference-60 the east windows let in several
-times the setpoint reading during the morning, so the Exp-1e controller switches most lights
-off and the paper's Table 2 (energy 79 -> 85 % of Exp-1a as aUb goes 0.001 -> 1) cannot be
-compared like for like. A designer asks two questions here, and this section answers both from
-the same bundle, without a re-bake:
+Why this section exists. How much Exp-1e dims, and whether uniformity costs energy, depend
+on how much daylight the room gets, which its glazing and shading set (the built-in
+conference rooms carry interior screens: docs/rooms.md). A designer asks two questions
+here, and this section answers both from the same bundle, without a re-bake:
 
-1. *How much daylight gives partial dimming?* A neutral, non-diffusing screen of visible
-   transmittance ``tau`` in front of the glazing multiplies every daylight basis by ``tau``
-   (light transport is linear), so ``d_t -> tau d_t`` exactly, without a re-bake (the
-   screen-glass interreflection is neglected). The factors of :func:`shade_factors` are
-   relative to the bundle as baked: for the built-in conference rooms, which are baked with
-   their interior screens down (docs/rooms.md), the first row raises them (``1 / Tv``). For
-   each factor the Exp-1e series (aUc = 1, aUb in :data:`SHADE_A_UB`, aE = 0) and Exp-1f
-   (aUc = 1, aUb = 0.001, aE = 0.1) run as one vectorised batch with the paper's law
-   (30 iterations per 10-minute step).
+1. *How does the controller behave at other daylight levels?* A further neutral,
+   non-diffusing filter of transmittance ``tau`` on the glazing multiplies every daylight
+   basis by ``tau`` (light transport is linear), so ``d_t -> tau d_t`` exactly, without a
+   re-bake (the filter-glass interreflection is neglected). The factors of
+   :func:`shade_factors` are relative to the bundle as baked; a bundle baked with a
+   plain-filter interior screen on every window gets "screens raised" (``1 / Tv``) first
+   (a scattering or reflecting screen reshapes the daylight and ``C``, so raising it needs
+   a re-bake). For each factor the Exp-1e series (aUc = 1, aUb in :data:`SHADE_A_UB`,
+   aE = 0) and Exp-1f (aUc = 1, aUb = 0.001, aE = 0.1) run as one vectorised batch with the
+   paper's law (30 iterations per 10-minute step).
 2. *Does uniformity cost energy in this room at all, or is it the controller's lag?* For the
    same settings the converged optimum of ``J`` (``controller.core.solve``, no lag) is
    computed every :data:`OPT_EVERY` steps of the working hours. docs/demo.md derives why the
