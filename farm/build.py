@@ -204,6 +204,21 @@ def save_blend(path: str | os.PathLike) -> None:
 # ---------------------------------------------------------------------------------------
 # the resolved room description (room.json), for built rooms and users' own files alike
 # ---------------------------------------------------------------------------------------
+def mesh_bounds(objects: Any) -> tuple[list[float], list[float]]:
+    """World-space axis-aligned bounds ``(lo, hi)`` of the objects' bounding boxes."""
+    from mathutils import Vector
+
+    lo = [math.inf] * 3
+    hi = [-math.inf] * 3
+    for ob in objects:
+        for v in ob.bound_box:
+            w = ob.matrix_world @ Vector(v)
+            for k in range(3):
+                lo[k] = min(lo[k], w[k])
+                hi[k] = max(hi[k], w[k])
+    return lo, hi
+
+
 def describe_scene(scene: Any, name: str) -> dict[str, Any]:
     """Fixtures, sensors, bake objects, views, bounds of the lightloop scene, as JSON.
 
@@ -268,15 +283,7 @@ def describe_scene(scene: Any, name: str) -> dict[str, Any]:
                           "resolution": [int(x) for x in ob.get("lightloop_resolution",
                                                                  (scene.render.resolution_x, scene.render.resolution_y))]})
     # room bounds from the atlas meshes (the ideal sensor's camera covers them)
-    lo = [math.inf] * 3
-    hi = [-math.inf] * 3
-    for nm in atlas:
-        ob = scene.objects[nm]
-        for v in ob.bound_box:
-            w = ob.matrix_world @ Vector(v)
-            for k in range(3):
-                lo[k] = min(lo[k], w[k])
-                hi[k] = max(hi[k], w[k])
+    lo, hi = mesh_bounds(scene.objects[nm] for nm in atlas)
     glazing = [ob.name for ob in scene.objects if "lightloop_glazing" in ob]
     return {"name": name, "fixtures": fixtures, "sensors": sensors, "atlas_objects": atlas,
             "views": views, "bounds": [lo, hi], "glazing": glazing,
@@ -369,7 +376,8 @@ def scan_user_blend(src: str | os.PathLike, dst: str | os.PathLike, *, lightmap_
     if scene.world is None:
         scene.world = bpy.data.worlds.new("lightloop_world")
     if ground is not None:
-        lo, hi = describe_scene(scene, name=name)["bounds"]
+        bpy.context.view_layer.update()
+        lo, hi = mesh_bounds(surfaces)
         old_g = scene.objects.get("lightloop_ground")
         if old_g is not None:  # a file saved from an earlier scan: replace, do not stack
             bpy.data.objects.remove(old_g)
