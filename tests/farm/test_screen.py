@@ -13,6 +13,7 @@ pane (Howell B-3, ``farm.validation.closed_forms.F_parallel``); and its room sid
 import dataclasses
 import math
 import tomllib
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -21,29 +22,11 @@ from lightloop.farm.roomspec import RoomSpecError, Window, load_room, parse_room
 from lightloop.farm.validation import closed_forms as cf
 from lightloop.farm.validation import measure as M
 
-TINY_WINDOW = """
-name = "screened"
-[room]
-size = [4.0, 3.0, 2.5]
-[[fixtures]]
-id = "A"
-kind = "panel"
-position = [2.0, 1.5, 2.49]
-size = [0.6, 0.6]
-lumens = 3000
-power_w = [10, 10, 10]
-[[sensors]]
-id = "s"
-position = [2.0, 1.5, 2.4]
-[[windows]]
-wall = "-y"
-center = [2.0, 1.4]
-size = [2.0, 1.2]
-"""
-
-
 def _win(extra: str) -> Window:
-    return parse_room(tomllib.loads(TINY_WINDOW + extra), "screened.toml").windows[0]
+    """The built-in tiny room's window (glazing 0.7) with the TOML lines ``extra`` added."""
+    data = tomllib.loads(Path(load_room("tiny").source).read_text())
+    data["windows"][0].update(tomllib.loads(extra))
+    return parse_room(data, "screened.toml").windows[0]
 
 
 # ---------------------------------------------------------------------------------------
