@@ -27,6 +27,7 @@ import bpy
 import numpy as np
 
 from ..controller.bundle import display_set
+from ..farm.render import sized_image
 from . import logic, plans
 from .logic import AddonError
 
@@ -107,11 +108,7 @@ def build_stack_image(bundle, info: dict, force: bool = False) -> tuple[list[str
         stack = plans.build_stack(maps, lay)
     except ValueError as e:
         raise AddonError(str(e)) from None
-    if img is not None and tuple(img.size) != (lay.width, lay.height):
-        bpy.data.images.remove(img)
-        img = None
-    if img is None:
-        img = bpy.data.images.new(plans.STACK_IMAGE, lay.width, lay.height, alpha=True, float_buffer=True)
+    img = sized_image(plans.STACK_IMAGE, lay.width, lay.height, alpha=True, float_buffer=True)
     img.colorspace_settings.name = "Non-Color"
     img.pixels.foreach_set(stack.ravel())
     img.update()

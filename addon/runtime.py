@@ -14,6 +14,7 @@ from pathlib import Path
 import bpy
 import numpy as np
 
+from ..farm.render import sized_image
 from . import logic, plotting
 from .logic import AddonError
 
@@ -169,11 +170,7 @@ def update_plot(scene, bundle=None, res=None):
         return None
     rgba = plot_rgba(scene, bundle, res)
     h, w = rgba.shape[:2]
-    img = bpy.data.images.get(PLOT_IMAGE)
-    if img is None or tuple(img.size) != (w, h):
-        if img is not None:
-            bpy.data.images.remove(img)
-        img = bpy.data.images.new(PLOT_IMAGE, w, h, alpha=True, float_buffer=False)
+    img = sized_image(PLOT_IMAGE, w, h, alpha=True, float_buffer=False)
     img.pixels.foreach_set(rgba.astype(np.float32).ravel())
     img.update()
     try:

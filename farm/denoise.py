@@ -292,12 +292,10 @@ _SCENE = "lightloop_denoise"
 
 
 def _float_image(bpy: Any, name: str, a: np.ndarray) -> Any:
+    from .render import sized_image
+
     h, w = a.shape[:2]
-    img = bpy.data.images.get(name)
-    if img is None or tuple(img.size) != (w, h):
-        if img is not None:
-            bpy.data.images.remove(img)
-        img = bpy.data.images.new(name, w, h, alpha=False, float_buffer=True)
+    img = sized_image(name, w, h, alpha=False, float_buffer=True)
     img.colorspace_settings.name = "Non-Color"  # values pass through unchanged
     buf = np.ones((h, w, 4), np.float32)
     buf[..., :3] = np.asarray(a, np.float32)[::-1, :, :3]  # Blender buffers: bottom row first

@@ -695,6 +695,20 @@ def join_copies(scene: Any, objects: Sequence[Any], name: str = "lightloop_bake_
     return proxy
 
 
+def sized_image(name: str, width: int, height: int, *, alpha: bool, float_buffer: bool) -> Any:
+    """The Blender image ``name`` at ``width x height``: the existing one when it has that
+    size, otherwise a new one (an image of another size is removed first, since Blender
+    images cannot be resized in place without resampling their pixels)."""
+    bpy = _bpy()
+    img = bpy.data.images.get(name)
+    if img is not None and tuple(img.size) != (int(width), int(height)):
+        bpy.data.images.remove(img)
+        img = None
+    if img is None:
+        img = bpy.data.images.new(name, int(width), int(height), alpha=alpha, float_buffer=float_buffer)
+    return img
+
+
 def new_float_image(name: str, px: int) -> Any:
     bpy = _bpy()
     old = bpy.data.images.get(name)
