@@ -15,7 +15,7 @@ import sys
 # (module relative to this package) -- order is the order shown in --help
 COMMAND_MODULES = (
     ".controller.cli",      # simulate
-    ".farm.cli",            # bake, farm doctor, validate
+    ".farm.cli",            # bake, farm doctor
     ".sensor_models.cli",   # twin, calibrate
     ".farm.validation.cli", # validate
     ".demo.cli",            # demo, report

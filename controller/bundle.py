@@ -35,6 +35,10 @@ CHANNELS = ("r", "g", "b")
 MANIFEST = "manifest.json"
 TRANSPORT = "transport.npz"
 LIGHTMAPS = "lightmaps"
+# A reading's three channels are the renderer's scene-linear Rec.709 RGB (Blender's default
+# working space), so its photometric part is Y = 0.2126 r + 0.7152 g + 0.0722 b; times
+# ``lux_per_unit`` that is illuminance in lux (docs/bundle.md, "Units").
+LUMINANCE_WEIGHTS = (0.2126, 0.7152, 0.0722)
 
 
 class BundleError(ValueError):
@@ -382,12 +386,30 @@ def load_bundle(path: str | os.PathLike) -> Bundle:
     )
 
 
+def _new_file_mode(path: Path) -> int:
+    """The mode an ordinary ``open(path, "w")`` would give: the existing file's, or
+    ``0o666`` less the umask (``mkstemp`` makes 0600 files, which a web server or a
+    colleague could not read)."""
+    try:
+        return path.stat().st_mode & 0o7777
+    except OSError:
+        pass
+    try:
+        with open("/proc/self/status") as fh:
+            umask = next(int(ln.split()[1], 8) for ln in fh if ln.startswith("Umask:"))
+    except (OSError, StopIteration, ValueError, IndexError):
+        umask = 0o022
+    return 0o666 & ~umask
+
+
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
     """Write ``data`` to ``path`` via a temporary sibling and rename (never half-written)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    mode = _new_file_mode(path)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
+        os.fchmod(fd, mode)
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
             fh.flush()
@@ -467,6 +489,13 @@ def display_set(entry: dict[str, Any], denoised: bool = True) -> tuple[dict[str,
         if t and dts and dts[i]:
             times[i], used = str(dts[i]), True
     return fixtures, times, used
+
+
+def reading_luminance(y) -> np.ndarray:
+    """Readings (..., 3M) -> their luminance-weighted sums (..., M), in reading units
+    (times ``lux_per_unit``: the illuminance each sensor reports, in lux)."""
+    a = np.asarray(y, dtype=float)
+    return a.reshape(*a.shape[:-1], -1, 3) @ np.asarray(LUMINANCE_WEIGHTS)
 
 
 def normalise(C: np.ndarray, D: np.ndarray, lux_per_unit_raw: float = 1.0,

@@ -16,6 +16,9 @@ Definitions (symbols as in docs/demo.md):
 * chromatic part ``c_n = u_n - b_n 1``; neighbour colour spread
   ``sigma_c = sqrt(mean_(n,n') ||c_n - c_n'||^2)``;
 * relative setpoint error ``e_t = ||y_t - y_des|| / ||y_des||``;
+* light delivered ``q_t,m = Y(y_t)_m / Y(y_des)_m``: sensor m's illuminance as a fraction of
+  its setpoint's (``Y`` the luminance-weighted sum of a reading's r, g, b,
+  ``bundle.reading_luminance``); the darkest sensor is ``min over w_t, m of q_t,m``;
 * daylight share ``sum_t w_t sum_i d_t,i / (sum_t w_t sum_i y_des,i)``.
 """
 
@@ -28,6 +31,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from ..controller.bundle import reading_luminance
 
 
 @dataclass
@@ -171,6 +176,31 @@ def setpoint_error(y: np.ndarray, y_des: np.ndarray) -> np.ndarray:
     return np.linalg.norm(y - y_des, axis=-1) / np.linalg.norm(y_des)
 
 
+def delivered_fraction(y: np.ndarray, y_des: np.ndarray) -> np.ndarray:
+    """``q_t,m = Y(y_t)_m / Y(y_des)_m`` (T, M): each sensor's illuminance as a fraction of its
+    setpoint's. Sensors whose setpoint has no light (``Y(y_des)_m = 0``) give NaN."""
+    Yd = reading_luminance(y_des)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(Yd > 0, reading_luminance(y) / np.where(Yd > 0, Yd, 1.0), np.nan)
+
+
+def darkest_sensor(run: Run, window: tuple[str, str] = ("08:00", "20:00")) -> dict[str, Any] | None:
+    """The least light any sensor got in working hours, as a fraction of its setpoint's.
+
+    Returns ``{"fraction", "sensor" (index), "step", "hour"}`` for the minimum of ``q_t,m``
+    over the working-hours steps, or None when no sensor has a lit setpoint. A least-squares
+    ``muQ`` lets over-lit sensors (sun patches) pull the fixtures down, so with daylight this
+    shows what the saving costs the darkest place in the room.
+    """
+    q = delivered_fraction(run.trace["y"], run.demo["y_des"])
+    q = np.where(window_mask(run.hours, window)[:, None], q, np.nan)
+    if not np.isfinite(q).any():
+        return None
+    t, m = np.unravel_index(int(np.nanargmin(q)), q.shape)
+    return {"fraction": float(q[t, m]), "sensor": int(m), "step": int(t),
+            "hour": float(run.hours[t])}
+
+
 def daylight_share(run: Run, window: tuple[str, str] = ("08:00", "20:00")) -> float:
     d = np.asarray(run.demo.get("d", np.zeros_like(run.trace["y"])), dtype=float)
     if d.size == 0:
@@ -183,8 +213,9 @@ def window_mean(x: np.ndarray, run: Run, window: tuple[str, str] = ("08:00", "20
     return float(np.asarray(x)[window_mask(run.hours, window)].mean())
 
 
-def run_figures(run: Run, window: tuple[str, str] = ("08:00", "20:00")) -> dict[str, float]:
-    """The per-run numbers shown in the report's tables."""
+def run_figures(run: Run, window: tuple[str, str] = ("08:00", "20:00")) -> dict[str, Any]:
+    """The per-run numbers shown in the report's tables (floats; ``darkest`` is
+    :func:`darkest_sensor`'s dict or None)."""
     adj = run.demo.get("adjacency", np.zeros((0, 2), int))
     u, y = run.trace["u"], run.trace["y"]
     return {
@@ -195,6 +226,7 @@ def run_figures(run: Run, window: tuple[str, str] = ("08:00", "20:00")) -> dict[
         "setpoint_error": window_mean(setpoint_error(y, run.demo["y_des"]), run, window),
         "final_setpoint_error": float(setpoint_error(y[-1], run.demo["y_des"])),
         "daylight_share": daylight_share(run, window),
+        "darkest": darkest_sensor(run, window),
     }
 
 

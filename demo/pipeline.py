@@ -16,6 +16,7 @@ from __future__ import annotations
 import importlib
 import inspect
 import json
+import os
 from pathlib import Path
 from typing import Any, Callable
 
@@ -209,7 +210,11 @@ def obtain_bundle(room: str, out: Path, quality: str, workers: int | None,
             f"{why}, so a toy analytic room with the same number of fixtures and the paper's "
             "room size stands in; its numbers are NOT the paper room's")
     path = bake_room(room, dest, quality, workers, progress)
-    return load_bundle(path), "baked", f"baked at {quality} quality into {path}"
+    try:  # as the user typed it: relative to the folder above out/, so the page moves with it
+        shown = os.path.relpath(path, Path(out).resolve().parent)
+    except ValueError:  # another drive (Windows)
+        shown = str(path)
+    return load_bundle(path), "baked", f"baked at {quality} quality into {shown}"
 
 
 # ---- fixtures by the paper's numbering --------------------------------------------------

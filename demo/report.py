@@ -20,7 +20,8 @@ from typing import Any
 
 import numpy as np
 
-from ..controller.bundle import atomic_write_text
+from .. import __version__
+from ..controller.bundle import atomic_write_text, reading_luminance
 from . import experiments as X
 from . import metrics, plots
 from .shade import SHADE_A_UB, load_shade, shade_objectives
@@ -67,8 +68,31 @@ def energy_rows(keys: list[str], runs: dict[str, metrics.Run]) -> list[dict[str,
         other = runs.get(e.other_baseline) if e.other_baseline else None
         row["pct_other"] = metrics.pct_of(r, other, W) if other is not None else None
         row["paper"] = dict(e.paper)
+        row["darkest_label"] = darkest_label(r, fig["darkest"])
         rows.append(row)
     return rows
+
+
+def darkest_label(run: metrics.Run, dk: dict[str, Any] | None) -> str:
+    """``"51 % (S60, 10:00)"``: the darkest sensor's share of its setpoint illuminance."""
+    if dk is None:
+        return "n/a"
+    ids = run.meta.get("sensor_ids") or []
+    sid = ids[dk["sensor"]] if dk["sensor"] < len(ids) else f"sensor {dk['sensor'] + 1}"
+    h = dk["hour"]
+    when = f", {int(h):02d}:{int(round(60 * (h - int(h)))):02d}" if math.isfinite(h) else ""
+    return f"{100 * dk['fraction']:.0f} % ({sid}{when})"
+
+
+def setpoint_lux(run: metrics.Run) -> str:
+    """``". Setpoint illuminance at the sensors: median 180 lux (120-260)"`` from the run's
+    ``y_des`` and its bundle's ``lux_per_unit``; empty when the run does not record it."""
+    lpu = run.meta.get("lux_per_unit")
+    if not lpu:
+        return ""
+    E = reading_luminance(run.demo["y_des"]) * float(lpu)
+    return (f". {run.key}'s setpoint illuminance at the sensors: median {np.median(E):.0f} lux "
+            f"({E.min():.0f}-{E.max():.0f} lux)")
 
 
 def brightness_at(run: metrics.Run, n: int, hour: float) -> float | None:
@@ -88,14 +112,14 @@ def exp1_findings(runs: dict[str, metrics.Run]) -> list[tuple[str, bool]]:
                   f"error {100 * err:.2f} %.", err < 0.02))
     if "exp1a" in runs and "exp1b" in runs:
         p = metrics.pct_of(runs["exp1b"], runs["exp1a"], W)
-        f.append((f"An energy weight dims the room: Exp-1b uses {p:.0f} % of Exp-1a "
+        f.append((f"An energy weight dims the room: Exp-1b uses {p:.1f} % of Exp-1a "
                   f"(paper 78 %), at a setpoint error of {100 * g['exp1b']['final_setpoint_error']:.1f} %.",
                   p < 100))
     if "exp1e-0.001" in runs and "exp1f" in runs and "exp1a" in runs:
         pe = metrics.pct_of(runs["exp1e-0.001"], runs["exp1a"], W)
         pf = metrics.pct_of(runs["exp1f"], runs["exp1a"], W)
-        f.append((f"With daylight too, energy falls with aE: Exp-1f {pf:.0f} % vs Exp-1e(aUb=0.001) "
-                  f"{pe:.0f} % of Exp-1a.", pf < pe))
+        f.append((f"With daylight too, energy falls with aE: Exp-1f {pf:.1f} % vs Exp-1e(aUb=0.001) "
+                  f"{pe:.1f} % of Exp-1a (paper 63 % vs 79 %).", pf < pe))
     if "exp1c" in g and "exp1d" in g:
         c, d = g["exp1c"]["colour_spread"], g["exp1d"]["colour_spread"]
         f.append((f"With daylight and no uniformity weight the fixtures' colours scatter "
@@ -108,14 +132,15 @@ def exp1_findings(runs: dict[str, metrics.Run]) -> list[tuple[str, bool]]:
         falls = all(b <= a * 1.02 + 1e-6 for a, b in zip(sp, sp[1:])) and sp[-1] < sp[0]
         rises = en[-1] >= en[0] and all(b >= a - 1.0 for a, b in zip(en, en[1:]))
         why = ("" if rises else
-               " Energy does not rise here: the brightness term's gradient sums to zero over the "
+               " Ours does not rise: the brightness term's gradient sums to zero over the "
                "fixtures, so it only moves light between them, and in this room's transport that "
                "leaves the total almost unchanged (the Daylight what-if section tests it at other "
                "daylight levels and at the optimum; docs/demo.md, \"Uniformity and energy\", "
-               "derives it).")
+               "derives it and lists what else was tried).")
         f.append(("As aUb rises (" + ", ".join(series) + ") the neighbour brightness spread falls ("
-                  + " > ".join(f"{s:.3f}" for s in sp) + ") while energy rises ("
-                  + " \u2192 ".join(f"{e:.1f} %" for e in en) + ")." + why, falls and rises))
+                  + " \u2192 ".join(f"{s:.3f}" for s in sp) + ") and, in the paper, energy rises "
+                  "(79 \u2192 85 % of Exp-1a); ours: " + " \u2192 ".join(f"{e:.1f} %" for e in en)
+                  + "." + why, falls and rises))
     if "exp1e-0.001" in runs and "exp1a" in runs:
         r = runs["exp1e-0.001"]
         sf = (r.meta.get("sun_fixture_07") or {})
@@ -141,8 +166,10 @@ def shade_findings(obj: dict[str, np.ndarray], n_ub: int) -> list[tuple[str, boo
     f.append(("From aUb = 0.001 to 1 the converged optimum of J changes energy by "
               + ", ".join(f"{x:+.1f}" for x in d_opt) + " points (daylight "
               + ", ".join(obj["labels"]) + ") and the paper's law (30 iterations per "
-              "step) by " + ", ".join(f"{x:+.1f}" for x in d_ctrl) + "; the law's energy is "
-              f"{gap.min():+.1f} to {gap.max():+.1f} points from the optimum's at every aUb. "
+              "step) by " + ", ".join(f"{x:+.1f}" for x in d_ctrl) + "; on the steps where the "
+              "optimum is computed (every third working-hours step) the law's energy is "
+              f"{gap.min():+.1f} to {gap.max():+.1f} points from the optimum's at every aUb "
+              "(the table's figures outside the brackets average all steps). "
               + ("Same direction: the trend is the cost function's in this room, not controller lag."
                  if same else "The directions differ: controller lag shapes the trend here."), same))
     for k in range(len(obj["taus"])):
@@ -154,7 +181,7 @@ def shade_findings(obj: dict[str, np.ndarray], n_ub: int) -> list[tuple[str, boo
                   "as aUb rises the brightness spread "
                   + ("falls" if sp[-1] < sp[0] else "does not fall") + " (" + " -> ".join(f"{x:.3f}" for x in sp)
                   + ") and energy " + ("rises" if rises else "does not rise") + " ("
-                  + " -> ".join(f"{x:.1f}" for x in en) + " % of Exp-1a; optimum "
+                  + " -> ".join(f"{x:.1f}" for x in en) + " % of Exp-1a's inputs; optimum "
                   + " -> ".join(f"{x:.1f}" for x in opt) + "); paper: 79 -> 85 %.", rises))
     return f
 
@@ -190,37 +217,60 @@ def exp2_findings(runs: dict[str, metrics.Run]) -> list[tuple[str, bool]]:
 
 
 def compare_sentence(rows: list[dict[str, Any]], what: str = "pct_baseline",
-                     base_label: str = "Exp-1a") -> str:
-    """A sentence on where and why our energy figures differ from the paper's, from the numbers."""
-    pairs = [(r["key"], r[what], r["paper"].get(what)) for r in rows
-             if r.get(what) is not None and r["paper"].get(what) is not None]
-    if not pairs:
+                     base_label: str = "Exp-1a", context: bool = True) -> str:
+    """A sentence on where and why our energy figures differ from the paper's, from the numbers.
+
+    ``context`` adds the daylight share, the like-for-like saving (daylight runs without an
+    energy weight, so that the saving is daylight's), the ordering of the runs and the darkest
+    sensor; a second comparison of the same runs against another baseline gives the gap only.
+    """
+    used = [r for r in rows if r.get(what) is not None and r["paper"].get(what) is not None]
+    if not used:
         return ""
+    pairs = [(r["key"], r[what], r["paper"][what]) for r in used]
     diffs = np.array([o - p for _, o, p in pairs])
     worst = pairs[int(np.argmax(np.abs(diffs)))]
-    day = [r["daylight_share"] for r in rows if r["daylight"]]
-    share = float(np.mean(day)) if day else 0.0
-    paper_saving = 100 - min(p for _, _, p in pairs if p is not None)
-    our_saving = 100 - min(o for _, o, _ in pairs)
     if np.all(np.abs(diffs) <= 5):
         s = (f"Our energy figures are within 5 points of the paper's (largest gap {worst[0]}: "
-             f"{worst[1]:.0f} % vs {worst[2]:.0f} % of {base_label}). ")
+             f"{worst[1]:.0f} % vs {worst[2]:.0f} % of {base_label}).")
     else:
         lo, hi = int(np.sum(diffs < 0)), int(np.sum(diffs > 0))
         s = (f"Our energy figures differ from the paper's by {np.abs(diffs).mean():.0f} points on "
              f"average ({lo} of {len(pairs)} lower, {hi} higher; largest gap {worst[0]}: "
-             f"{worst[1]:.0f} % vs {worst[2]:.0f} % of {base_label}). ")
-    s += (f"During 08:00-20:00 daylight supplies on average {100 * share:.0f} % of the setpoint "
-          f"reading at our sensors; a dimming controller can only save where daylight arrives, so "
-          f"our best saving ({our_saving:.0f} %) against the paper's ({paper_saving:.0f} %) says our room "
-          f"gets {'more' if our_saving > paper_saving else 'less'} useful daylight than theirs. "
-          "The paper does not give its glazing, sky model, wall reflectances or sensor field of view, "
-          "so the absolute figures are expected to differ; ")
-    o = [x for _, x, _ in pairs]
-    p = [x for _, _, x in pairs]
-    same_order = all((o[i] - o[j]) * (p[i] - p[j]) >= -1e-9 for i in range(len(o)) for j in range(i))
-    s += ("the ordering of the runs agrees with the paper's." if same_order
-          else "and the ordering of the runs differs from the paper's too (see the findings below).")
+             f"{worst[1]:.0f} % vs {worst[2]:.0f} % of {base_label}).")
+    if not context:
+        return s
+    day = [r["daylight_share"] for r in rows if r["daylight"]]
+    if day:
+        s += (f" During 08:00-20:00 daylight supplies on average {100 * float(np.mean(day)):.0f} % "
+              "of the setpoint reading at our sensors.")
+    free = [r for r in used if r["daylight"] and r["weights"][2] == 0]
+    if free:
+        ours = 100 - min(r[what] for r in free)
+        paper = 100 - min(r["paper"][what] for r in free)
+        s += (f" Like for like (daylight, no energy weight) our best saving is {ours:.0f} % against "
+              f"the paper's {paper:.0f} %, so our room gets {'more' if ours > paper else 'less'} "
+              "useful daylight than theirs.")
+    s += (" The paper does not give its glazing, sky model, wall reflectances or sensor field of "
+          "view, so the absolute figures are expected to differ")
+    if len(pairs) >= 2:
+        o = [x for _, x, _ in pairs]
+        p = [x for _, _, x in pairs]
+        same = all((o[i] - o[j]) * (p[i] - p[j]) >= -1e-9 for i in range(len(o)) for j in range(i))
+        s += ("; the ordering of the runs agrees with the paper's." if same
+              else "; the ordering of the runs differs from the paper's too (see the findings below).")
+    else:
+        s += "."
+    lit = [r for r in rows if r["daylight"] and r.get("darkest")]
+    if lit:
+        low = min(lit, key=lambda r: r["darkest"]["fraction"])
+        fr = [round(100 * r["darkest"]["fraction"]) for r in lit]
+        got = f"{min(fr)} %" if min(fr) == max(fr) else f"{min(fr)}-{max(fr)} %"
+        s += (f" Not all of the saving is free light: the quality term is a least-squares fit, so "
+              f"sensors that daylight over-lights pull the fixtures down for their neighbours too. "
+              f"With daylight the darkest sensor got {got} of its setpoint illuminance (lowest "
+              f"{low['darkest_label']} in {low['key']}; the darkest-sensor column), where the paper "
+              "reports its two plotted sensors at the setpoint.")
     return s
 
 
@@ -319,7 +369,7 @@ class Page:
         if other_label:
             head += f"<th>% of {esc(other_label)}</th><th>paper</th>"
         head += ("<th>% of fully on</th><th>paper</th><th>mean W</th><th>brightness spread</th>"
-                 "<th>colour spread</th><th>setpoint error %</th></tr>")
+                 "<th>colour spread</th><th>setpoint error %</th><th>darkest sensor</th></tr>")
         body = []
         for r in rows:
             p = r["paper"]
@@ -330,21 +380,28 @@ class Page:
                 cells += f"<td>{fmt(r['pct_other'], 1)}</td><td>{fmt(p.get('pct_other'))}</td>"
             cells += (f"<td>{fmt(r['pct_full'], 1)}</td><td>{fmt(p.get('pct_full'))}</td>"
                       f"<td>{fmt(r['mean_power_w'], 1)}</td><td>{fmt(r['brightness_spread'], 3)}</td>"
-                      f"<td>{fmt(r['colour_spread'], 3)}</td><td>{fmt(100 * r['setpoint_error'], 2)}</td>")
+                      f"<td>{fmt(r['colour_spread'], 3)}</td><td>{fmt(100 * r['setpoint_error'], 2)}</td>"
+                      f"<td>{esc(r['darkest_label'])}</td>")
             body.append(f"<tr>{cells}</tr>")
         return (f"<table>{head}{''.join(body)}</table><p class='note'>Energy: mean electrical "
                 f"power over {W[0]}-{W[1]} local time (steps with {W[0]} &le; t &lt; {W[1]}), "
                 "computed from each run's trace.npz. Spreads: RMS difference between neighbouring "
                 "fixtures' brightness / chromatic part, working-hours mean. Setpoint error: "
-                "||y - y_des|| / ||y_des||, working-hours mean.</p>")
+                "||y - y_des|| / ||y_des||, working-hours mean. Darkest sensor: the least illuminance "
+                "any sensor got in working hours, as % of its setpoint's (luminance-weighted r, g, b), "
+                "with the sensor and the time; the paper gives no such figure.</p>")
 
     def room_note(self, keys: list[str]) -> str:
-        notes = sorted({(self.runs[k].meta.get("room_name", ""), self.runs[k].meta.get("bundle_note", ""),
-                         self.runs[k].meta.get("bundle_source", "")) for k in keys if k in self.runs})
+        first: dict[tuple[str, str, str], metrics.Run] = {}
+        for k in keys:
+            if k in self.runs:
+                r = self.runs[k]
+                first.setdefault((r.meta.get("room_name", ""), r.meta.get("bundle_note", ""),
+                                  r.meta.get("bundle_source", "")), r)
         out = []
-        for room, note, src in notes:
+        for (room, note, src), r in sorted(first.items(), key=lambda kv: kv[0]):
             cls = "bad" if src == "stand-in" else "note"
-            out.append(f"<p class='{cls}'>Room <b>{esc(room)}</b>: {esc(note)}</p>")
+            out.append(f"<p class='{cls}'>Room <b>{esc(room)}</b>: {esc(note)}{esc(setpoint_lux(r))}</p>")
         return "".join(out)
 
     # ---- sections ---------------------------------------------------------------------
@@ -369,7 +426,8 @@ class Page:
             h.append(f"<img src='{src}' alt='{name} energy'>")
         sent = compare_sentence(show_rows, "pct_baseline", base_label)
         if name == "exp3":
-            sent = " ".join(x for x in (sent, compare_sentence(show_rows, "pct_other", other_label or ""),
+            sent = " ".join(x for x in (sent, compare_sentence(show_rows, "pct_other", other_label or "",
+                                                               context=False),
                                         self.full_sentence(show_rows)) if x)
         elif name == "exp1":
             sent = " ".join(x for x in (sent, self.full_sentence(show_rows),
@@ -405,7 +463,8 @@ class Page:
         lam = r.demo.get("equal_dimming_curvature")
         ctc = r.demo.get("ctc_diag_mean")
         if lam is None or ctc is None:
-            return ""
+            return ("(The Exp-1b explanation needs the run's equal_dimming_curvature, which this "
+                    "saved run predates: re-run it with lightloop demo --only exp1.)")
         lam, ctc = float(lam), float(ctc)
         a_e = X.BY_KEY["exp1b"].weights[2]
         du = metrics.equal_dimming_shift(lam, a_e)
@@ -473,16 +532,29 @@ class Page:
         cal = meta.get("calibration") or {}
         if cal:
             eff = ", ".join(f"{e.get('name')}" for e in cal.get("effects", [])) or "none"
-            h.append("<table><tr><th class='l'>calibration (held-out data)</th><th>before</th><th>after</th></tr>"
-                     + "".join(f"<tr><td class='l'>{k}</td><td>{fmt(cal.get(k + '_before'), 4)}</td>"
-                               f"<td>{fmt(cal.get(k + '_after'), 4)}</td></tr>"
-                               for k in ("rmse", "cv_rmse", "nmbe") if (k + "_before") in cal)
-                     + f"</table><p>Effects found: <b>{esc(eff)}</b>; "
-                     f"unexplained structure left: {esc(cal.get('unexplained'))}. "
-                     f"{esc(cal.get('unexplained_detail') or '')}</p>")
+            scale = {"rmse": (1.0, 4, "RMSE (normalised readings)"), "cv_rmse": (100.0, 2, "CV(RMSE), %"),
+                     "nmbe": (100.0, 2, "NMBE (normalised mean bias), %")}
+            cal_rows = "".join(
+                f"<tr><td class='l'>{scale[k][2]}</td>"
+                f"<td>{fmt(None if cal.get(k + '_before') is None else scale[k][0] * cal[k + '_before'], scale[k][1])}</td>"
+                f"<td>{fmt(None if cal.get(k + '_after') is None else scale[k][0] * cal[k + '_after'], scale[k][1])}</td></tr>"
+                for k in ("rmse", "cv_rmse", "nmbe") if (k + "_before") in cal)
+            detail = str(cal.get("unexplained_detail") or "")
+            if detail.startswith("None: "):  # the calibrator's "None: <why>" for nothing left
+                detail = detail[len("None: "):]
+            left = ("yes" if cal.get("unexplained") else "none") + (f" ({detail})" if detail else "")
+            h.append("<table><tr><th class='l'>calibration, held-out data</th><th>before</th><th>after</th></tr>"
+                     + cal_rows + f"</table><p>Effects found: <b>{esc(eff)}</b>. "
+                     f"Unexplained structure left: {esc(left)}</p>")
+        pr = meta.get("protocol") or {}
         h.append(f"<img src='{src}' alt='exp4 traces'><p class='note'>Sensor "
-                 f"{meta['sensor_index']} and fixture {meta['fixture_index']}; dashed: setpoint "
-                 "readings; dotted: aE switches from 0 to 0.04. Calibration details: "
+                 f"{esc(meta.get('sensor_id', meta['sensor_index']))} and fixture "
+                 f"{esc(meta.get('fixture_id', meta['fixture_index']))}; dashed: setpoint "
+                 "readings; dotted: aE switches from 0 to 0.04. Protocol: setpoint "
+                 f"{pr.get('setpoint')}, aUc = {pr.get('alpha_Uc')}, aUb = {pr.get('alpha_Ub')}, "
+                 f"aE = 0 then {pr.get('alpha_E')} from {pr.get('switch_s')} s, {pr.get('frames')} frames "
+                 f"over {pr.get('seconds')} s from a dark room, {pr.get('iterations')} controller "
+                 "iteration(s) per frame, each reading the plant. Calibration details: "
                  f"<a href='{_rel(self.out, d / 'calibration' / 'report.md')}'>report.md</a>.</p>")
         if meas is not None and "calibrated" in traces and "uncalibrated" in traces:
             rc = float(np.sqrt(np.mean((traces["calibrated"]["y"] - meas["y"]) ** 2)))
@@ -611,11 +683,47 @@ class Page:
                 (f"finished {esc(fin)}" if fin else "<b>still running</b> (reload to update)")
                 if s else "rebuilt from saved runs")
         toc = " | ".join(f"<a href='#{k}'>{esc(X.SECTION_TITLES[k])}</a>" for k in X.SECTIONS)
+        glance = "".join(f"<tr><td class='l'><a href='#{esc(a)}'>{esc(X.SECTION_TITLES.get(a, a))}</a></td>"
+                         f"<td class='l'>{esc(b)}</td><td class='l'>{esc(c)}</td></tr>"
+                         for a, b, c in self.summary)
+        glance = (f"<table><tr><th class='l'>section</th><th class='l'>status</th>"
+                  f"<th class='l'>key figure</th></tr>{glance}</table>" if glance else "")
+        q = s.get("quality", "draft")
+        only = [str(x) for x in (s.get("only") or [])]
+        if set(X.SECTIONS) <= set(only):
+            only = []
+        cmd = "lightloop demo" + (f" --quality {q}" if q != "draft" else "") + (
+            f" --only {','.join(only)}" if only else "")
+        repro = (f"<p class='note'>Reproduce: <code>{esc(cmd)}</code> (lightloop {esc(__version__)}"
+                 f"{esc(source_revision())}). Quality {esc(q)}: draft bakes are noisy (a few % per "
+                 "basis; docs/validation.md), preview and final trade time for less noise. Weights: "
+                 "aUc colour uniformity, aUb brightness uniformity, aE energy, in the paper's cost "
+                 "J = muQ + aUc muUc + aUb muUb + aE muE; readings are normalised (the largest entry "
+                 "of the transport C is 1; each room note gives lux) and commands run from 0 (off) to "
+                 "1 (full).</p>")
         refresh = "" if (not s or fin) else "<meta http-equiv='refresh' content='15'>"
         return (f"<!doctype html><html><head><meta charset='utf-8'>{refresh}<title>lightloop demo report"
                 f"</title><style>{CSS}</style></head><body><h1>lightloop demo: the paper's experiments, "
                 f"re-run in our rooms</h1><p>Quality <b>{esc(s.get('quality', '?'))}</b>; {when}.</p>"
-                f"<ul>{''.join(li)}</ul><p>{toc}</p>")
+                f"{glance}{repro}<ul>{''.join(li)}</ul><p>{toc}</p>")
+
+
+def source_revision() -> str:
+    """``", commit abc1234"`` (``+ local changes`` when the tree is dirty) when the package is a
+    git checkout, else ``""``: which code made the page."""
+    import subprocess
+
+    here = Path(__file__).resolve().parent.parent
+    try:
+        rev = subprocess.run(["git", "-C", str(here), "rev-parse", "--short", "HEAD"],
+                             capture_output=True, text=True, timeout=10)
+        if rev.returncode != 0:
+            return ""
+        dirty = subprocess.run(["git", "-C", str(here), "status", "--porcelain", "--untracked-files=no"],
+                               capture_output=True, text=True, timeout=10)
+    except (OSError, subprocess.SubprocessError):
+        return ""
+    return f", commit {rev.stdout.strip()}" + (" + local changes" if dirty.stdout.strip() else "")
 
 
 def build_report(out: str | Path) -> Path:

@@ -98,7 +98,7 @@ def run_experiment(bundle: Bundle, exp: X.Experiment, runs_dir: Path, *, source:
     meta: dict[str, Any] = {
         **X.to_json(exp), "bundle_source": source, "bundle_note": note,
         "bundle_path": str(bundle.path) if bundle.path else None, "room_name": bundle.room,
-        "fixture_ids": bundle.fixture_ids, "sensor_ids": bundle.sensor_ids,
+        "lux_per_unit": float(bundle.lux_per_unit), "fixture_ids": bundle.fixture_ids, "sensor_ids": bundle.sensor_ids,
         "focus_resolved": focus, "notes": notes, "times": times,
         "sun_fixture_07": ({"index": sf, "id": bundle.fixture_ids[sf]} if sf is not None else None),
         "images": {}, "seconds": None,

@@ -67,7 +67,7 @@ def run_exp4(bundle: Bundle, out_dir: Path, *, source: str, note: str,
     pipeline.calibrate_fn()  # fail early ("not built yet") before spending time
     tb = _sm("testbed")
     loop = importlib.import_module(f"{pipeline.PKG}.controller.loop")
-    exp = tb.Exp4()
+    exp = tb.Exp4()  # one iteration per frame: see docs/demo.md, "Experiment 4"
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     if (out_dir / "meta.json").exists():
@@ -105,6 +105,8 @@ def run_exp4(bundle: Bundle, out_dir: Path, *, source: str, note: str,
         "key": "exp4", "room": X.EXP4["room"], "room_name": bundle.room, "bundle_source": source,
         "bundle_note": note, "protocol": exp.to_json(), "twin_effects": list(X.EXP4_TWIN_EFFECTS),
         "seed": seed, "fixture_index": 0, "sensor_index": pipeline.sensor_of_fixture(bundle, 0),
+        "fixture_id": bundle.fixture_ids[0],
+        "sensor_id": bundle.sensor_ids[pipeline.sensor_of_fixture(bundle, 0)],
         "calibration": {k: report.get(k) for k in (
             "effects", "rmse_before", "rmse_after", "cv_rmse_before", "cv_rmse_after",
             "nmbe_before", "nmbe_after", "unexplained", "unexplained_detail")},

@@ -19,11 +19,11 @@ import math
 
 import numpy as np
 
+from ..controller.bundle import LUMINANCE_WEIGHTS  # noqa: F401  (the one definition; re-exported)
+
 LM_PER_W = 683.0
 BAKE_TO_LUX = LM_PER_W * math.pi  # lux per lightmap (DIFFUSE bake) value
 RAW_TO_LUX = LM_PER_W  # lux per raw sensor unit (W/m^2)
-# Rec.709 / sRGB luminance weights (Blender's default scene-linear space)
-LUMINANCE_WEIGHTS = (0.2126, 0.7152, 0.0722)
 
 
 def lumens_to_watts(lumens: float) -> float:

@@ -385,7 +385,7 @@ def nishita_irradiance(key: Mapping[str, float], elevations_deg: Sequence[float]
     The row weights are symmetric about 45 deg, so the result does not depend on whether
     the image's first row is the horizon or the zenith. ~0.7 s per elevation."""
     bpy = _bpy()
-    from .photometry import LUMINANCE_WEIGHTS
+    from .photometry import luminance
 
     W, H = int(px[0]), int(px[1])
     tmp = bpy.data.scenes.new("lightloop_nishita_cal")
@@ -426,7 +426,7 @@ def nishita_irradiance(key: Mapping[str, float], elevations_deg: Sequence[float]
             img = read_multilayer(path)["Combined"].astype(np.float64)
             if img.shape[:2] != (H, W):
                 raise RuntimeError(f"Nishita calibration render is {img.shape[:2]}, not {(H, W)}")
-            lum = img @ np.asarray(LUMINANCE_WEIGHTS)
+            lum = luminance(img)
             out.append(float((lum * weight[::-1, None]).sum()))
     finally:
         if os.path.exists(path):

@@ -24,7 +24,7 @@ def add_commands(subparsers) -> None:
     p.add_argument("--effects", default="",
                    help="comma-separated effects, e.g. crosstalk,angular_response (library: gain, "
                         "offset, crosstalk, angular_response, dimming_curve, thermal_droop, "
-                        "saturation, latency, ambient; twin-only: light_leak)")
+                        "saturation, latency, ambient; twin-only: light_leak, sensor_power)")
     p.add_argument("--seed", type=int, default=0, help="seed for hidden parameters, schedule, noise")
     p.add_argument("--out", required=True, help="output CSV (e.g. measured.csv)")
     p.add_argument("--noise", type=float, default=0.003,

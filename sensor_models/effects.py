@@ -304,7 +304,7 @@ class ThermalDroop(Effect):
            "thermal state x (0 cold, 1 hot at full output) following its light output l "
            "with time constant tau: x_i = x_{i-1} + (1 - exp(-(t_i - t_{i-1}) / tau)) "
            "(l_{i-1} - x_{i-1}), x_0 = 0; emitted light l' = l (1 - depth x).")
-    param_doc = {"depth": "fractional output loss when fully hot, in [0, 0.9]",
+    param_doc = {"depth": "fractional output loss when fully hot, in [0, 0.95] (fits search [0, 0.9])",
                  "tau_s": "thermal time constant in seconds (> 0)"}
 
     def identity(self, ctx):

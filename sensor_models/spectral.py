@@ -19,7 +19,7 @@ sensitivities are Gaussians ``S_j = exp(-(lambda - mu_j)^2 / (2 sigma_j^2))`` (p
 standard deviation ``sigma_j`` in nm), or the CIE 1931 2-degree colour matching functions
 (x-bar, y-bar, z-bar as channels r, g, b) for an XYZ-filtered sensor.
 Integrals are sums over a 1 nm grid from 360 to 780 nm (the spectra are smooth on that
-scale; see tests/sensor_models/test_spectral.py for a closed-form check).
+scale; see tests/sensor_models/test_spectral_angular.py for a closed-form check).
 """
 
 from __future__ import annotations

@@ -64,7 +64,9 @@ def run_exp4(bundle, plant, exp: Exp4 | None = None, *, t0: float = 0.0, C_hat=N
     """Run the Experiment-4 controller protocol against ``plant``; returns the controller Trace.
 
     Same run as ``controller.simulate.simulate(bundle, plant=plant, **exp.simulate_kwargs())``
-    (``t0`` shifts the plant's clock, e.g. to continue a log).
+    on a bundle without daylight times (the smart-space testbed; ``simulate`` refuses
+    ``step_seconds`` where the bundle has its own clock). ``t0`` shifts the plant's clock,
+    e.g. to continue a log.
     """
     from ..controller.core import energy_weights
     from ..controller.loop import run

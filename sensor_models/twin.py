@@ -96,8 +96,8 @@ class Twin(SensorPlant):
                 "bundle": str(self.bundle.path) if self.bundle.path else None,
                 "room": self.bundle.room, "plan": self.plan.to_json(),
                 "units": "normalized",
-                "note": "twin-generated log; 'effects' are the hidden truth (light_leak is "
-                        "outside the calibration library)"}
+                "note": "twin-generated log; 'effects' are the hidden truth (light_leak and "
+                        "sensor_power are outside the calibration library)"}
 
     def generate_log(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[str]]:
         """Run the plan; returns (t, U, Y, phase) of every measurement in time order."""
@@ -142,7 +142,7 @@ def make_twin(bundle, effects: Iterable[Any] | str = (), seed: int = 0, *,
     ``effects``: names (``"crosstalk,angular_response"`` or a list) whose parameters are drawn
     at random from ``seed`` unless given in ``params`` ({name: params}), or a list of
     ``{"name", "params"}``. ``noise_std``: Gaussian sensor noise (normalised units).
-    The twin-only ``light_leak`` is allowed here (it is not in the calibration library).
+    The twin-only ``light_leak`` and ``sensor_power`` are allowed here (it is not in the calibration library).
     """
     plan = plan or LogPlan()
     ss = np.random.SeedSequence(int(seed))

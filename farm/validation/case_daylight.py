@@ -61,7 +61,6 @@ TIMES = [_dt.datetime(2013, 6, 1, h, 0, tzinfo=zoneinfo.ZoneInfo(TZ)) for h in (
 ROOM = (4.0, 5.0, 2.7)
 WINDOW = dict(y=(1.5, 3.5), z=(0.6, 1.8))   # in the east wall, x = ROOM[0]
 RHO = 0.5
-LUM = (0.2126, 0.7152, 0.0722)               # Rec.709 luminance (farm/photometry.py)
 # probes: small bake planes 1 mm off a surface (name, centre, normal); the outside ones
 # stand where they hide no sky from the window and no sun from the patch
 SKY_PROBES = [("floor 1 m from the window", (3.0, 2.5, 0.001), (0, 0, 1)),
@@ -211,7 +210,7 @@ def _stratified(rt, scale):
 def _lux(plane):
     from . import ours
 
-    return ours.bake_to_lux(plane.values @ np.asarray(LUM))
+    return ours.bake_to_lux(ours.luminance(plane.values))
 
 
 def solis(el_deg: float) -> tuple[float, float]:
@@ -354,8 +353,8 @@ def run(quality: str = "draft", seed: int = 0) -> CaseResult:
         w = math.radians(3.0)
         lon, lat = (-phi - w / 2, -phi + w / 2), (el - w / 2, el + w / 2)
         ours.set_world_nishita(sc, dict(sky, sun_disc=True), strength=k_sky)
-        zoom = S.render_world_equirect(150, 150, samples=16, check_markers=False,
-                                       lon=lon, lat=lat) @ np.asarray(LUM)
+        zoom = ours.luminance(S.render_world_equirect(150, 150, samples=16, check_markers=False,
+                                                      lon=lon, lat=lat))
         ours.set_world_nishita(sc, sky, strength=k_sky)
         timing["sky_map_s"] += time.perf_counter() - t1
         zg = S.equirect_directions(150, 150, lon, lat)
@@ -369,7 +368,7 @@ def run(quality: str = "draft", seed: int = 0) -> CaseResult:
                             tol_how="issue 6 (0.02 deg map pixels)"))
         # sky table for Radiance: the whole sphere, azimuth clockwise from +y
         grid = S.equirect_directions(W, H)
-        lum = pano @ np.asarray(LUM)
+        lum = ours.luminance(pano)
         alt = np.degrees(np.arcsin(grid[:, 0, 2]))
         az_cols = np.degrees(np.arctan2(grid[H - 1, :, 0], grid[H - 1, :, 1])) % 360.0
         order = np.argsort(az_cols)

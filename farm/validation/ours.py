@@ -16,6 +16,7 @@ from .. import sun as _sun
 LM_PER_W = _ph.LM_PER_W
 bake_to_lux = _ph.bake_to_lux          # lightmap value (E/pi) -> lux
 lumens_to_watts = _ph.lumens_to_watts  # white light flux -> Blender light power
+luminance = _ph.luminance              # linear Rec.709 RGB (last axis) -> luminance
 
 # sun and sky (farm/sun.py)
 SUN_ANGLE_DEG = _sun.SUN_ANGLE_DEG

@@ -186,3 +186,29 @@ def test_equal_dimming_shift_is_the_energy_weights_optimum_for_alike_fixtures():
     u, info = solve(C, np.zeros(3 * N), C @ u_sp, adj, e, Weights(0.0, 0.0, a_E), tol=1e-13)
     assert info["converged"]
     assert np.allclose(u_sp - u, Mx.equal_dimming_shift(lam, a_E), atol=1e-9)
+
+
+def test_darkest_sensor_finds_the_working_hours_minimum(tmp_path):
+    """A hand-made run: sensor 1 gets 40 % at 07:00 (outside working hours) and 70 % at
+    09:00; the darkest in working hours is 70 % there. A sensor with an unlit setpoint
+    (Y = 0) is skipped, not divided by zero."""
+    hours = np.array([7.0, 9.0, 12.0])
+    y_des = np.array([1.0, 1.0, 1.0, 2.0, 2.0, 2.0, 0.0, 0.0, 0.0])
+    y = np.tile(y_des, (3, 1))
+    y[0, 3:6] *= 0.4
+    y[1, 3:6] *= 0.7
+    y[2, 0:3] *= 0.8
+    y[:, 6:9] = 5.0
+    run = metrics.Run("x", tmp_path, {}, {"y": y, "u": np.zeros((3, 3)), "power_w": np.zeros(3)},
+                      {"y_des": y_des, "hours": hours}, {})
+    dk = metrics.darkest_sensor(run)
+    assert dk["sensor"] == 1 and dk["step"] == 1 and dk["hour"] == 9.0
+    assert dk["fraction"] == pytest.approx(0.7)
+    q = metrics.delivered_fraction(y, y_des)
+    assert q.shape == (3, 3) and np.all(np.isnan(q[:, 2]))
+    # a colour shift at equal luminance is not "darker": Y is what counts
+    y2 = np.tile(y_des, (3, 1))
+    y2[:, 0:3] = [1.0 + 0.0722 / 0.2126, 1.0, 0.0]  # same Y as (1, 1, 1)
+    run2 = metrics.Run("x", tmp_path, {}, {"y": y2, "u": np.zeros((3, 3)), "power_w": np.zeros(3)},
+                       {"y_des": y_des, "hours": hours}, {})
+    assert metrics.darkest_sensor(run2)["fraction"] == pytest.approx(1.0)

@@ -289,3 +289,30 @@ def test_shade_factors_raise_a_recorded_screen():
     b.extra["farm"]["daylight"]["windows"] = [{"screen_transmittance": 0.05, "screen_openness": 0.05,
                                                "screen_reflectance": 0.0}] * 2
     assert "screens raised" in shade_factors(b)[0][1]
+
+
+def test_darkest_sensor_column_recomputed_from_the_traces(demo_out):
+    """Independent: luminance (Rec.709 weights) of trace y against y_des, minimum over the
+    working hours; and without daylight the converged law tracks, so Exp-1a's darkest
+    sensor gets its setpoint (a square, invertible toy C)."""
+    out, *_ = demo_out
+    text = (out / "report" / "index.html").read_text()
+    w = np.array([0.2126, 0.7152, 0.0722])
+    for key in ("exp1a", "exp1c", "exp1e-0.001", "exp1f", "exp3"):
+        d = out / "runs" / key
+        with np.load(d / "trace.npz") as z:
+            y = np.array(z["y"], float)
+        with np.load(d / "demo.npz") as z:
+            y_des = np.array(z["y_des"], float)
+        meta = json.loads((d / "meta.json").read_text())
+        h = _hours(meta["times"][: len(y)])
+        m = (h >= 8) & (h < 20)
+        q = (y.reshape(len(y), -1, 3) @ w) / (y_des.reshape(-1, 3) @ w)
+        q[~m] = np.inf
+        t, s = np.unravel_index(np.argmin(q), q.shape)
+        want = (f"{100 * q[t, s]:.0f} % ({meta['sensor_ids'][s]}, "
+                f"{int(h[t]):02d}:{int(round(60 * (h[t] - int(h[t])))):02d})")
+        row = re.search(rf"<tr><td class='l'>{re.escape(key)}</td>(.*?)</tr>", text).group(1)
+        assert re.findall(r"<td>([^<]*)</td>", row)[-1] == want, key
+        if key == "exp1a":
+            assert abs(q[t, s] - 1.0) < 0.02

@@ -1,0 +1,44 @@
+"""Atomic writes: whole files or nothing, readable like any file the user's tools write."""
+
+from __future__ import annotations
+
+import os
+import stat
+
+import pytest
+
+from lightloop.controller.bundle import atomic_write_bytes, atomic_write_text
+
+
+def test_new_file_gets_the_umask_mode_not_mkstemps_0600(tmp_path):
+    old = os.umask(0o022)
+    try:
+        p = tmp_path / "report" / "index.html"
+        atomic_write_text(p, "<html></html>")
+    finally:
+        os.umask(old)
+    assert p.read_text() == "<html></html>"
+    assert stat.S_IMODE(p.stat().st_mode) == 0o644
+
+
+def test_rewrite_keeps_the_existing_files_mode(tmp_path):
+    p = tmp_path / "summary.json"
+    p.write_text("{}")
+    p.chmod(0o640)
+    atomic_write_bytes(p, b'{"a": 1}')
+    assert p.read_bytes() == b'{"a": 1}'
+    assert stat.S_IMODE(p.stat().st_mode) == 0o640
+
+
+def test_a_failed_write_leaves_the_old_file_and_no_temporary(tmp_path, monkeypatch):
+    p = tmp_path / "keep.txt"
+    p.write_text("old")
+
+    def boom(fd):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(os, "fsync", boom)
+    with pytest.raises(OSError, match="disk full"):
+        atomic_write_bytes(p, b"new")
+    assert p.read_text() == "old"
+    assert [q.name for q in tmp_path.iterdir()] == ["keep.txt"]
