@@ -41,10 +41,10 @@ def _as_bundle(b, what: str) -> Bundle:
 def _same_layout(a: Bundle, b: Bundle, what: str) -> None:
     if a.fixture_ids != b.fixture_ids or a.sensor_ids != b.sensor_ids:
         raise BundleError(
-            f"{what} bundle {b.path or b.room!r} has fixtures {b.fixture_ids[:4]}... and sensors "
-            f"{b.sensor_ids[:4]}..., the room bundle {a.path or a.room!r} has "
-            f"{a.fixture_ids[:4]}... / {a.sensor_ids[:4]}...; both must list the same fixture "
-            "and sensor ids in the same order")
+            f"key '{what}': bundle {str(b.path or b.room)!r} has fixtures {b.fixture_ids[:4]}... and "
+            f"sensors {b.sensor_ids[:4]}..., the room bundle {str(a.path or a.room)!r} has "
+            f"{a.fixture_ids[:4]}... / {a.sensor_ids[:4]}...; give a '{what}' bundle of the same "
+            "room (the same fixture and sensor ids in the same order)")
 
 
 def setpoint_array(setpoint_u, n_fixtures: int) -> np.ndarray:

@@ -182,7 +182,7 @@ def test_run_time_errors_name_file_and_key(tmp_path, toy_dir):
     # a plant that is a different room
     other = save_bundle(make_toy_bundle(3, 3, n_times=24), tmp_path / "other")
     scn = load_scenario(write(tmp_path, f'bundle = "{toy_dir}"\nplant = "{other}"\n', "e.toml"))
-    with pytest.raises(ScenarioError, match=r"e\.toml.*same fixture and sensor ids"):
+    with pytest.raises(ScenarioError, match=r"e\.toml: key 'plant'.*same fixture and sensor ids"):
         run_scenario(scn)
     # baselines that point at each other
     write(tmp_path, f'bundle = "{toy_dir}"\n[energy]\nbaseline = "g.toml"\n', "f.toml")
