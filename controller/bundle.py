@@ -23,6 +23,7 @@ import math
 import os
 import shutil
 import tempfile
+import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -267,6 +268,7 @@ def _validate(man: dict[str, Any], arr: dict[str, np.ndarray], where: str) -> No
         if key in seen:
             raise _err(mf, f"adjacency[{i}]", f"pair {[a, b]} listed twice; list each pair once")
         seen.add(key)
+    prev = None
     for i, t in enumerate(man["times"]):
         try:
             dt = _dt.datetime.fromisoformat(str(t))
@@ -275,6 +277,11 @@ def _validate(man: dict[str, Any], arr: dict[str, np.ndarray], where: str) -> No
         if dt.tzinfo is None:
             raise _err(mf, f"times[{i}]", f"{t!r} has no UTC offset; write e.g. "
                        "'2013-06-01T07:00:00-04:00'")
+        if prev is not None and dt <= prev:
+            raise _err(mf, f"times[{i}]", f"{t!r} is not later than times[{i - 1}] "
+                       f"({man['times'][i - 1]!r}); daylight times must strictly increase "
+                       "(their gaps are the steps' durations): sort them and drop duplicates")
+        prev = dt
     site = man.get("site")
     if site is not None:
         if not isinstance(site, dict):
@@ -331,6 +338,9 @@ def _validate(man: dict[str, Any], arr: dict[str, np.ndarray], where: str) -> No
             bad = np.argwhere(a < 0)[0].tolist()
             raise _err(tf, name, f"negative light ({a[tuple(bad)]:.3g}) at index {bad}; "
                        "light transport is non-negative")
+    if arr["C"].size and not np.any(arr["C"] > 0):
+        raise _err(tf, "C", "all zero: no fixture reaches any sensor; check the fixtures' power "
+                   "and the sensors' placement, then re-bake")
 
 
 # ---------------------------------------------------------------------------------------
@@ -351,6 +361,9 @@ def load_bundle(path: str | os.PathLike) -> Bundle:
         man = json.loads(mp.read_text(encoding="utf-8"))
     except json.JSONDecodeError as e:
         raise BundleError(f"{mp}: invalid JSON at line {e.lineno} column {e.colno}: {e.msg}") from None
+    except UnicodeDecodeError as e:
+        raise BundleError(f"{mp}: not UTF-8 text (byte {e.start}); re-bake the bundle or restore "
+                          "the file") from None
     if not isinstance(man, dict):
         raise BundleError(f"{mp}: expected a JSON object at top level")
     if not tp.exists():
@@ -358,8 +371,10 @@ def load_bundle(path: str | os.PathLike) -> Bundle:
     try:
         with np.load(tp, allow_pickle=False) as z:
             arr = {k: np.array(z[k], dtype=np.float64) for k in z.files}
-    except (ValueError, OSError) as e:
-        raise BundleError(f"{tp}: cannot be read as a .npz of plain float arrays ({e})") from None
+    except (ValueError, OSError, EOFError, zipfile.BadZipFile) as e:
+        raise BundleError(f"{tp}: cannot be read as a .npz of plain float arrays "
+                          f"({type(e).__name__}: {e}); the file is damaged or truncated: re-bake "
+                          "the bundle") from None
     _validate(man, arr, str(p))
 
     fixtures = [Fixture(id=str(f["id"]), position=tuple(map(float, f["position"])),

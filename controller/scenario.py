@@ -104,7 +104,7 @@ _SCHEMA: dict[str, Any] = {
                 "schedule": "schedule"},
     "run": {"iterations": "posint", "initial_u": "rgb", "daylight": "bool", "steps": "posint",
             "step_seconds": "posnum", "duration_s": "posnum", "eta": "posnum"},
-    "noise": {"std": "nonneg", "seed": "int"},
+    "noise": {"std": "nonneg", "seed": "seed"},
     "energy": {"window": "window", "baseline": "str"},
 }
 _SCHEDULE_KEYS = ("at_s", "at") + WEIGHT_KEYS
@@ -113,7 +113,7 @@ _EXPECT = {
     "rgb-table": "a table of fixture id = [r, g, b]", "numbers": "a list of numbers",
     "weight": "a number >= 0", "schedule": "an array of tables [[weights.schedule]]",
     "posint": "an integer >= 1", "bool": "true or false", "posnum": "a number > 0",
-    "nonneg": "a number >= 0", "int": "an integer",
+    "nonneg": "a number >= 0", "int": "an integer", "seed": "an integer in [0, 2**63)",
     "window": "[\"HH:MM\", \"HH:MM\"] or \"all\"",
 }
 
@@ -144,8 +144,9 @@ def _check(path: Path, key: str, kind: str, v):
         if not isinstance(v, bool):
             raise bad
         return v
-    if kind in ("posint", "int"):
-        if not isinstance(v, int) or isinstance(v, bool) or (kind == "posint" and v < 1):
+    if kind in ("posint", "int", "seed"):
+        if not isinstance(v, int) or isinstance(v, bool) or (kind == "posint" and v < 1) \
+                or (kind == "seed" and not 0 <= v < 2 ** 63):
             raise bad
         return int(v)
     if kind in ("weight", "nonneg", "posnum"):
@@ -209,12 +210,17 @@ def _check(path: Path, key: str, kind: str, v):
 def load_scenario(path) -> Scenario:
     """Read and check a scenario TOML file (the bundle itself is loaded by run_scenario)."""
     p = Path(path)
+    if p.is_dir():
+        raise ScenarioError(f"{p}: is a directory; give a scenario .toml file "
+                            "(e.g. demo/scenarios/exp-1a.toml)")
     if not p.is_file():
         raise ScenarioError(f"{p}: no such scenario file")
     try:
         raw = tomllib.loads(p.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as e:
         raise ScenarioError(f"{p}: not valid TOML: {e}") from None
+    except UnicodeDecodeError as e:
+        raise ScenarioError(f"{p}: not UTF-8 text (byte {e.start}); save it as UTF-8 TOML") from None
     vals: dict[str, Any] = {}
     for k, v in raw.items():
         if k not in _SCHEMA:
@@ -264,13 +270,19 @@ def _toy_bundle(value: str) -> Bundle | None:
     from .toyroom import make_toy_bundle
 
     nx, ny = (int(m.group(1)), int(m.group(2))) if m.group(1) else (4, 3)
+    if not (1 <= nx <= 40 and 1 <= ny <= 40):
+        raise ValueError(f"toy room {value!r}: NX and NY must be 1..40 (a toy of up to 1600 "
+                         "fixtures); bake a real room for anything bigger")
     return make_toy_bundle(nx, ny)
 
 
 def open_bundle(scn: Scenario, key: str, value: str) -> Bundle:
     """Load the bundle a scenario key names: a directory (relative to the file) or
     ``toy`` / ``toy:NXxNY`` (the analytic toy room of :mod:`.toyroom`)."""
-    toy = _toy_bundle(value)
+    try:
+        toy = _toy_bundle(value)
+    except ValueError as e:
+        raise ScenarioError(f"{scn.path}: key '{key}' = {value!r}: {e}") from None
     if toy is not None:
         return toy
     p = scn.resolve(value)
@@ -434,7 +446,10 @@ def run_scenario(scn: Scenario, overrides: dict | None = None, *,
 
 
 def _open_override(value: str, flag: str) -> Bundle:
-    toy = _toy_bundle(value)
+    try:
+        toy = _toy_bundle(value)
+    except ValueError as e:
+        raise ScenarioError(f"{flag} {value}: {e}") from None
     if toy is not None:
         return toy
     try:
@@ -469,7 +484,14 @@ def write_outputs(trace: Trace, summary: dict, out_dir) -> Path:
     """Write ``trace.npz``, ``summary.json`` and ``trace.csv`` into ``out_dir`` (each
     atomically: a temporary file, then a rename)."""
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    if out.exists() and not out.is_dir():
+        raise ScenarioError(f"--out {out}: exists and is not a directory; give a directory for "
+                            "trace.npz, summary.json and trace.csv")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise ScenarioError(f"--out {out}: cannot create the directory ({e.strerror}); "
+                            "choose a writable place") from None
     N, M = trace.u.shape[1] // 3, trace.y.shape[1] // 3
     fids = _ids(trace.fixture_ids, N, "fixture")
     sids = _ids(trace.sensor_ids, M, "sensor")

@@ -282,6 +282,18 @@ class _R:
             raise self.err(_j(fld, key), f"expected a table, got {type(v).__name__}")
         return v
 
+    def bool_(self, d: dict, fld: str, key: str, default: bool) -> bool:
+        v = d.get(key, default)
+        if not isinstance(v, bool):
+            raise self.err(_j(fld, key), f"expected true or false, got {v!r}")
+        return v
+
+    def int_(self, d: dict, fld: str, key: str, default: int) -> int:
+        v = d.get(key, default)
+        if not isinstance(v, int) or isinstance(v, bool):
+            raise self.err(_j(fld, key), f"expected a whole number, got {v!r}")
+        return v
+
     def list_(self, d: dict, fld: str, key: str) -> list:
         v = d.get(key, [])
         if not isinstance(v, list):
@@ -395,10 +407,15 @@ def load_room(room: str | Path) -> RoomSpec:
     if p.suffix == ".blend":
         return RoomSpec(name=p.stem, size=(0.0, 0.0, 0.0), surfaces={}, fixtures=(), sensors=(),
                         adjacency=(), blend=str(p), source=str(p))
+    if p.is_dir():
+        raise RoomSpecError(f"{p}: is a directory; give a room .toml or .blend file, or a "
+                            "built-in room name")
     try:
         data = tomllib.loads(p.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as e:
         raise RoomSpecError(f"{p}: not valid TOML: {e}") from None
+    except UnicodeDecodeError as e:
+        raise RoomSpecError(f"{p}: not UTF-8 text (byte {e.start}); save it as UTF-8 TOML") from None
     return parse_room(data, source=str(p))
 
 
@@ -741,9 +758,9 @@ def _fixture_grid(r: _R, gt: Any, f: str, n0: int, sdef: dict):
         ox, oy = r.vec(gt, f, "origin", 2, length=True)
         px, py = r.vec(gt, f, "pitch", 2, length=True, positive=True)
     order = r.str_(gt, f, "order", "x-first", choices=("x-first", "y-first"))
-    flip_x, flip_y = bool(gt.get("flip_x", False)), bool(gt.get("flip_y", False))
+    flip_x, flip_y = r.bool_(gt, f, "flip_x", False), r.bool_(gt, f, "flip_y", False)
     fmt = r.str_(gt, f, "id_format", "F{n:02d}")
-    start = int(gt.get("start", n0 + 1))
+    start = r.int_(gt, f, "start", n0 + 1)
     base = {k: gt[k] for k in ("kind", "size", "aim", "beam_spread_deg", "lumens", "power_w",
                               "primaries", "housing", "depth") if k in gt}
     st = gt.get("sensor")
@@ -756,7 +773,7 @@ def _fixture_grid(r: _R, gt: Any, f: str, n0: int, sdef: dict):
         n = start + k
         try:
             fid = fmt.format(n=n, i=i, j=j)
-        except (KeyError, ValueError, IndexError):
+        except (KeyError, ValueError, IndexError, TypeError, AttributeError):
             raise r.err(f + ".id_format", f"{fmt!r}: use {{n}}, {{i}}, {{j}} fields, e.g. 'F{{n:02d}}'") from None
         ii = nx - 1 - i if flip_x else i
         jj = ny - 1 - j if flip_y else j
@@ -775,7 +792,7 @@ def _fixture_grid(r: _R, gt: Any, f: str, n0: int, sdef: dict):
             sd.pop("offset", None)
             try:
                 sid = str(sfmt).format(n=n, i=i, j=j)
-            except (KeyError, ValueError, IndexError):
+            except (KeyError, ValueError, IndexError, TypeError, AttributeError):
                 raise r.err(f + ".sensor.id_format", f"{sfmt!r}: use {{n}}, {{i}}, {{j}}") from None
             s = _sensor(r, {**sd, "position": [0, 0, 0], "id": sid, "fixture": fid},
                         f"{f}.sensor[{sid}]", sid, sdef)

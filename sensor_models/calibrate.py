@@ -373,9 +373,16 @@ def plant_from_bundle(bundle: Bundle | str | os.PathLike, *, daylight: bool = Tr
 # outputs
 # ---------------------------------------------------------------------------------------
 def _check_out(out: Path, src: Bundle) -> None:
-    if src.path is not None and Path(out).resolve() == Path(src.path).resolve():
-        raise CalibrationError(f"--out {out} is the input bundle; choose another directory "
-                               "(inputs are never modified)")
+    """Refuse an ``--out`` whose writes would touch the input bundle: the bundle itself, a
+    folder inside it, or the folder whose ``bundle/`` the input is (a re-calibration of an
+    earlier result into that result's folder would replace its own input)."""
+    if src.path is not None:
+        o, s = Path(out).resolve(), Path(src.path).resolve()
+        ob = o / "bundle"
+        if o == s or s in o.parents or ob == s or ob in s.parents:
+            raise CalibrationError(f"--out {out} would write into the input bundle {src.path} "
+                                   "(it writes OUT/bundle and reports there); choose a directory "
+                                   "outside it (inputs are never modified)")
     if Path(out).exists() and not Path(out).is_dir():
         raise CalibrationError(f"--out {out} exists and is not a directory")
 

@@ -96,7 +96,19 @@ def test_bad_inputs_give_clear_errors(tmp_path, toy32_dir, capsys, hash_tree):
     assert "fixture id 'F05' is not in the bundle" in _err(capsys)
     # output onto the input bundle is refused
     assert main(["calibrate", "--bundle", str(toy32_dir), "--log", str(log), "--out", str(toy32_dir)]) == 2
-    assert "is the input bundle" in _err(capsys)
+    assert "would write into the input bundle" in _err(capsys)
+    # ... and so are a folder inside it and the folder whose bundle/ the input is
+    assert main(["calibrate", "--bundle", str(toy32_dir), "--log", str(log), "--out",
+                 str(toy32_dir / "cal")]) == 2
+    assert "would write into the input bundle" in _err(capsys)
+    import shutil
+    prev = tmp_path / "prev"
+    shutil.copytree(toy32_dir, prev / "bundle")
+    before = (prev / "bundle" / "manifest.json").read_bytes()
+    assert main(["calibrate", "--bundle", str(prev / "bundle"), "--log", str(log), "--out",
+                 str(prev)]) == 2
+    assert "would write into the input bundle" in _err(capsys)
+    assert (prev / "bundle" / "manifest.json").read_bytes() == before
     # missing files
     assert main(["calibrate", "--bundle", str(toy32_dir), "--log", str(tmp_path / "none.csv"),
                  "--out", str(tmp_path / "o4")]) == 2

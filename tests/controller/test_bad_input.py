@@ -1,0 +1,87 @@
+"""Bad input gets a message naming the file, the field and the fix, never a traceback."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+from lightloop.controller.bundle import BundleError, load_bundle, save_bundle
+from lightloop.controller.scenario import ScenarioError, load_scenario, run_scenario, write_outputs
+from lightloop.controller.toyroom import make_toy_bundle
+
+
+@pytest.fixture()
+def toy_dir(tmp_path):
+    return save_bundle(make_toy_bundle(2, 2, n_times=6), tmp_path / "toy")
+
+
+def test_damaged_transport_files_are_named_with_the_fix(toy_dir):
+    tp = toy_dir / "transport.npz"
+    good = tp.read_bytes()
+    for damaged in (good[:200], b""):
+        tp.write_bytes(damaged)
+        with pytest.raises(BundleError, match=r"transport\.npz.*damaged or truncated: re-bake"):
+            load_bundle(toy_dir)
+    tp.write_bytes(good)
+    (toy_dir / "manifest.json").write_bytes(b"\xff\xfe{}")
+    with pytest.raises(BundleError, match=r"manifest\.json: not UTF-8"):
+        load_bundle(toy_dir)
+
+
+def _edit_manifest(d, fn):
+    mp = d / "manifest.json"
+    m = json.loads(mp.read_text())
+    fn(m)
+    mp.write_text(json.dumps(m))
+
+
+def test_daylight_times_must_strictly_increase(toy_dir):
+    _edit_manifest(toy_dir, lambda m: m["times"].__setitem__(3, m["times"][2]))
+    with pytest.raises(BundleError, match=r"times\[3\].*strictly increase"):
+        load_bundle(toy_dir)
+
+
+def test_an_all_zero_transport_is_refused(tmp_path):
+    b = make_toy_bundle(2, 2, n_times=3)
+    d = save_bundle(b, tmp_path / "z")
+    with np.load(d / "transport.npz") as z:
+        arr = {k: np.array(z[k]) for k in z.files}
+    arr["C"][:] = 0.0
+    np.savez(d / "transport.npz", **arr)
+    with pytest.raises(BundleError, match=r"field 'C': all zero.*re-bake"):
+        load_bundle(d)
+
+
+def test_scenario_file_problems(tmp_path, toy_dir):
+    bad = tmp_path / "bin.toml"
+    bad.write_bytes(b"\xff\xfe name = 1")
+    with pytest.raises(ScenarioError, match="not UTF-8"):
+        load_scenario(bad)
+    (tmp_path / "dir.toml").mkdir()
+    with pytest.raises(ScenarioError, match="is a directory"):
+        load_scenario(tmp_path / "dir.toml")
+    neg = tmp_path / "neg.toml"
+    neg.write_text(f'bundle = "{toy_dir}"\n[noise]\nstd = 0.01\nseed = -5\n')
+    with pytest.raises(ScenarioError, match=r"seed.*\[0, 2\*\*63\)"):
+        load_scenario(neg)
+    for toy in ("toy:0x3", "toy:200x200"):
+        big = tmp_path / "big.toml"
+        big.write_text(f'bundle = "{toy}"\n')
+        with pytest.raises(ScenarioError, match=r"key 'bundle'.*1\.\.40"):
+            run_scenario(load_scenario(big))
+
+
+def test_out_that_is_a_file_is_refused_before_writing(tmp_path, toy_dir):
+    scn = tmp_path / "ok.toml"
+    scn.write_text(f'bundle = "{toy_dir}"\n[run]\ndaylight = false\nsteps = 2\niterations = 2\n')
+    trace, summary = run_scenario(load_scenario(scn))
+    f = tmp_path / "afile"
+    f.write_text("mine")
+    for out in (f, f / "sub"):
+        with pytest.raises(ScenarioError, match="--out"):
+            write_outputs(trace, summary, out)
+    assert f.read_text() == "mine"
+    shutil.rmtree(toy_dir)
