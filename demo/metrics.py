@@ -94,6 +94,14 @@ def _hm(s: str) -> float:
     return int(h) + int(m) / 60.0
 
 
+def clock(h: float) -> str:
+    """Local clock hour ``h`` as ``"HH:MM"`` ("" for NaN, a run without a clock)."""
+    if np.isnan(h):
+        return ""
+    hh = int(h)
+    return f"{hh:02d}:{int(round((h - hh) * 60)) % 60:02d}"
+
+
 def window_mask(hours: np.ndarray, window: tuple[str, str] = ("08:00", "20:00")) -> np.ndarray:
     """``start <= hour < end``; every step when the run has no clock (hours all NaN)."""
     hours = np.asarray(hours, dtype=float)

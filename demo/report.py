@@ -79,8 +79,7 @@ def darkest_label(run: metrics.Run, dk: dict[str, Any] | None) -> str:
         return "n/a"
     ids = run.meta.get("sensor_ids") or []
     sid = ids[dk["sensor"]] if dk["sensor"] < len(ids) else f"sensor {dk['sensor'] + 1}"
-    h = dk["hour"]
-    when = f", {int(h):02d}:{int(round(60 * (h - int(h)))):02d}" if math.isfinite(h) else ""
+    when = f", {metrics.clock(dk['hour'])}" if math.isfinite(dk["hour"]) else ""
     return f"{100 * dk['fraction']:.0f} % ({sid}{when})"
 
 

@@ -30,12 +30,6 @@ from . import images, metrics, pipeline
 FPS = 12
 
 
-def _clock(h: float) -> str:
-    if np.isnan(h):
-        return ""
-    hh = int(h)
-    return f"{hh:02d}:{int(round((h - hh) * 60)) % 60:02d}"
-
 
 def plan_frame(run: metrics.Run, t: int, width: int = 480) -> np.ndarray:
     """Schematic ceiling plan: fixtures as rectangles in their commanded colour (sRGB)."""
@@ -98,7 +92,7 @@ def make_video(run: metrics.Run, bundle: Bundle | None, out_dir: Path,
             rgb = images.to_srgb8(images.compose(basis, u[t], t if daylight else None), expo)
         else:
             rgb = plan_frame(run, t)
-        cap = f"{run.key}  {_clock(hours[t]) if len(hours) else ''}  step {t}"
+        cap = f"{run.key}  {metrics.clock(hours[t]) if len(hours) else ''}  step {t}"
         data = images.png_bytes(rgb, cap)
         name = f"frame_{i:03d}.png"
         atomic_write_bytes(frames_dir / name, data)
