@@ -288,10 +288,12 @@ class _R:
             raise self.err(_j(fld, key), f"expected true or false, got {v!r}")
         return v
 
-    def int_(self, d: dict, fld: str, key: str, default: int) -> int:
+    def int_(self, d: dict, fld: str, key: str, default: Any = None, *, lo: int | None = None) -> int:
+        """A whole number (not a bool), at least ``lo``; required when ``default`` is None."""
         v = d.get(key, default)
-        if not isinstance(v, int) or isinstance(v, bool):
-            raise self.err(_j(fld, key), f"expected a whole number, got {v!r}")
+        if not isinstance(v, int) or isinstance(v, bool) or (lo is not None and v < lo):
+            at_least = "" if lo is None else f" >= {lo}"
+            raise self.err(_j(fld, key), f"expected a whole number{at_least}, got {v!r}")
         return v
 
     def list_(self, d: dict, fld: str, key: str) -> list:
@@ -485,9 +487,7 @@ def parse_room(data: dict[str, Any], source: str = "<memory>") -> RoomSpec:
                         f"cannot return more light than reaches it); lower one of them"
                         + (" (a window without a screen, screen_transmittance = 1, reflects "
                            "nothing: leave screen_reflectance out)" if screen == 1.0 else ""))
-        portal = wt.get("portal", True)
-        if not isinstance(portal, bool):
-            raise r.err(f + ".portal", f"expected true or false, got {portal!r}")
+        portal = r.bool_(wt, f, "portal", True)
         span = L if wall in ("-x", "+x") else W
         if c[0] - s[0] / 2 < -1e-9 or c[0] + s[0] / 2 > span + 1e-9 \
                 or c[1] - s[1] / 2 < -1e-9 or c[1] + s[1] / 2 > H + 1e-9:
@@ -633,9 +633,7 @@ def parse_room(data: dict[str, Any], source: str = "<memory>") -> RoomSpec:
         if ground is not None and not isinstance(ground, bool):
             raise r.err("daylight.ground", f"expected true or false, got {ground!r} (leave it out "
                         "for the default: a ground for built rooms with windows, none for a .blend)")
-        cnt = dt_.get("count", 144)
-        if isinstance(cnt, bool) or not isinstance(cnt, int) or cnt < 0:
-            raise r.err("daylight.count", f"expected a whole number >= 0, got {cnt!r}")
+        cnt = r.int_(dt_, "daylight", "count", 144, lo=0)
         daylight = Daylight(date=date, start=start,
                             step_minutes=r.num(dt_, "daylight", "step_minutes", 10.0, lo=0, lo_open=True),
                             count=cnt,
@@ -742,10 +740,7 @@ def _fixture_grid(r: _R, gt: Any, f: str, n0: int, sdef: dict):
              "sensor", "kind", "size", "aim", "beam_spread_deg", "lumens", "power_w",
              "primaries", "housing", "depth", "flip_x", "flip_y"}
     r.unknown(gt, f, known)
-    nx, ny = gt.get("nx"), gt.get("ny")
-    for k, v in (("nx", nx), ("ny", ny)):
-        if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-            raise r.err(f"{f}.{k}", f"expected a whole number >= 1, got {v!r}")
+    nx, ny = r.int_(gt, f, "nx", lo=1), r.int_(gt, f, "ny", lo=1)
     z = r.num(gt, f, "z", length=True)
     if "extent" in gt:
         # [x0, y0, x1, y1]: fixture centres are at cell centres of this rectangle
