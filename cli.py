@@ -66,9 +66,9 @@ def main(argv: list[str] | None = None) -> int:
         print("\nlightloop: interrupted; finished work is kept, rerun to resume", file=sys.stderr)
         return 130
     except Exception as e:  # user-facing errors carry their own clear message
-        from .controller.bundle import BundleError
+        from .controller.bundle import BundleError, OutputError
 
-        user_errors = (LightloopError, BundleError, FileNotFoundError)
+        user_errors = (LightloopError, BundleError, OutputError, FileNotFoundError)
         extra = tuple(getattr(importlib.import_module(m, __package__), "USER_ERRORS", ())
                       for m in COMMAND_MODULES if _importable(m))
         for t in extra:

@@ -417,9 +417,13 @@ def _new_file_mode(path: Path) -> int:
     return 0o666 & ~umask
 
 
-def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
-    """Write ``data`` to ``path`` via a temporary sibling and rename (never half-written)."""
-    path = Path(path)
+class OutputError(ValueError):
+    """An output path that cannot take the file (a directory in its place, ...): nothing of
+    the set being written was changed."""
+
+
+def _stage(path: Path, data: bytes) -> str:
+    """Write ``data`` to a temporary sibling of ``path`` (flushed to disk); return its name."""
     path.parent.mkdir(parents=True, exist_ok=True)
     mode = _new_file_mode(path)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
@@ -429,10 +433,43 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
             fh.write(data)
             fh.flush()
             os.fsync(fh.fileno())
-        os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
             os.unlink(tmp)
+        raise
+    return tmp
+
+
+def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
+    """Write ``data`` to ``path`` via a temporary sibling and rename (never half-written)."""
+    atomic_write_files(Path(path).parent, {Path(path).name: data})
+
+
+def atomic_write_files(dest_dir: str | os.PathLike, files: dict[str, bytes | str]) -> None:
+    """Write several files (``{relative name: bytes or text}``) under ``dest_dir`` as one set.
+
+    Every target is checked first (a directory where a file should go is an
+    :class:`OutputError`), every file is staged as a temporary sibling, and only when all are
+    on disk are they renamed in; a failure before that leaves the previous set whole, so a
+    rerun never leaves new and old outputs side by side.
+    """
+    d = Path(dest_dir)
+    targets = {d / name: (data.encode("utf-8") if isinstance(data, str) else data)
+               for name, data in files.items()}
+    for p in targets:
+        if p.is_dir():
+            raise OutputError(f"{p}: is a directory where the output file goes; move or remove "
+                              "it (nothing was written)")
+    staged: list[tuple[str, Path]] = []
+    try:
+        for p, data in targets.items():
+            staged.append((_stage(p, data), p))
+        for tmp, p in staged:
+            os.replace(tmp, p)
+    except BaseException:
+        for tmp, _ in staged:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
         raise
 
 

@@ -49,7 +49,7 @@ from typing import Any
 
 import numpy as np
 
-from .bundle import Bundle, BundleError, atomic_write_bytes, atomic_write_text, load_bundle
+from .bundle import Bundle, BundleError, OutputError, atomic_write_files, load_bundle
 from .core import Weights
 from .energy import DEFAULT_WINDOW, parse_clock
 from .loop import Trace, seconds_from_times
@@ -481,8 +481,8 @@ def _ids(ids: list[str], n: int, prefix: str) -> list[str]:
 
 
 def write_outputs(trace: Trace, summary: dict, out_dir) -> Path:
-    """Write ``trace.npz``, ``summary.json`` and ``trace.csv`` into ``out_dir`` (each
-    atomically: a temporary file, then a rename)."""
+    """Write ``trace.npz``, ``summary.json`` and ``trace.csv`` into ``out_dir`` as one set
+    (``atomic_write_files``: all staged, then renamed in; a failure keeps the previous set)."""
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise ScenarioError(f"--out {out}: exists and is not a directory; give a directory for "
@@ -506,9 +506,12 @@ def write_outputs(trace: Trace, summary: dict, out_dir) -> Path:
         arrays[k] = v
     buf = io.BytesIO()
     np.savez(buf, **{k: np.asarray(v) for k, v in arrays.items() if v is not None})
-    atomic_write_bytes(out / "trace.npz", buf.getvalue())
-    atomic_write_text(out / "summary.json", json.dumps(_jsonable(summary), indent=1) + "\n")
-    atomic_write_text(out / "trace.csv", trace_csv(trace, fids, sids))
+    try:
+        atomic_write_files(out, {"trace.npz": buf.getvalue(),
+                                 "summary.json": json.dumps(_jsonable(summary), indent=1) + "\n",
+                                 "trace.csv": trace_csv(trace, fids, sids)})
+    except OutputError as e:
+        raise ScenarioError(f"--out {out}: {e}") from None
     return out
 
 

@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from ..controller.bundle import Bundle, BundleError, atomic_write_text, load_bundle, save_bundle
+from ..controller.bundle import Bundle, BundleError, atomic_write_files, load_bundle, save_bundle
 from . import angular as _ang
 from . import diagnosis as D
 from . import effects as E
@@ -389,26 +389,38 @@ def _check_out(out: Path, src: Bundle) -> None:
 
 def write_outputs(res: CalibrationResult, out_dir, lg: MeasurementLog, src: Bundle, *,
                   plots: bool = True) -> Path:
+    """Write ``bundle/``, the reports and the residual plots into ``out_dir``.
+
+    Every file is made in memory first and every target checked; then the calibrated bundle
+    is swapped in and the other files are written as one set (``atomic_write_files``), so a
+    failure leaves the previous run's outputs whole rather than half replaced."""
     out = Path(out_dir)
     _check_out(out, src)
     out.mkdir(parents=True, exist_ok=True)
     bdir = out / "bundle"
+    files: dict[str, bytes | str] = {}
+    figs = {}
+    if plots:
+        spans = res.diagnostics["split"]["test_spans_s"]
+        files["residuals_before.png"] = D.plot_png(
+            res.diagnostics["before"], title="Residual before calibration (ideal sensor model)",
+            test_spans=spans)
+        files["residuals_after.png"] = D.plot_png(
+            res.diagnostics["after"], title="Residual after calibration", test_spans=spans)
+        figs = {"before": "residuals_before.png", "after": "residuals_after.png"}
+    files["report.json"] = json.dumps(res.report, indent=1) + "\n"
+    files["diagnostics.json"] = json.dumps(res.diagnostics, indent=1) + "\n"
+    files["report.md"] = report_markdown(res, figs, src)
+    for name in files:
+        if (out / name).is_dir():
+            raise CalibrationError(f"--out {out}: {out / name} is a directory where the output "
+                                   "file goes; move or remove it (nothing was written)")
     cal = copy.deepcopy(res.calibrated_bundle)
     cal.extra = _rebase_paths(cal.extra, Path(src.path) if src.path else None, bdir)
     lm = Path(src.path) / "lightmaps" if src.path else None
     save_bundle(cal, bdir, lightmaps_from=lm if lm is not None and lm.is_dir() else None)
     res.calibrated_bundle.path = bdir
-    figs = {}
-    if plots:
-        spans = res.diagnostics["split"]["test_spans_s"]
-        figs["before"] = D.plot(res.diagnostics["before"], out / "residuals_before.png",
-                                title="Residual before calibration (ideal sensor model)",
-                                test_spans=spans).name
-        figs["after"] = D.plot(res.diagnostics["after"], out / "residuals_after.png",
-                               title="Residual after calibration", test_spans=spans).name
-    atomic_write_text(out / "report.json", json.dumps(res.report, indent=1) + "\n")
-    atomic_write_text(out / "diagnostics.json", json.dumps(res.diagnostics, indent=1) + "\n")
-    atomic_write_text(out / "report.md", report_markdown(res, figs, src))
+    atomic_write_files(out, files)
     return out
 
 

@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 from scipy import stats
 
-from ..controller.bundle import CHANNELS, atomic_write_bytes
+from ..controller.bundle import CHANNELS
 from .fitting import Fitter, heldout_z
 
 MAX_LAG = 20
@@ -289,8 +289,9 @@ _COL = {"r": "tab:red", "g": "tab:green", "b": "tab:blue"}
 _STY = {"r": "-", "g": "--", "b": ":"}
 
 
-def plot(diag: dict[str, Any], path: str | Path, *, title: str, test_spans=None) -> Path:
-    """Eight-panel residual figure (PNG, Agg backend, no pyplot global state)."""
+def plot_png(diag: dict[str, Any], *, title: str, test_spans=None) -> bytes:
+    """Eight-panel residual figure as PNG bytes (Agg backend, no pyplot global state); the
+    caller writes it with the rest of its outputs."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -349,5 +350,4 @@ def plot(diag: dict[str, Any], path: str | Path, *, title: str, test_spans=None)
     fig.subplots_adjust(left=0.05, right=0.99, bottom=0.09, top=0.9, wspace=0.28, hspace=0.38)
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=72)
-    atomic_write_bytes(path, buf.getvalue())
-    return Path(path)
+    return buf.getvalue()

@@ -26,9 +26,9 @@ from typing import Any, Iterable
 
 import numpy as np
 
-from ..controller.bundle import atomic_write_text
+from ..controller.bundle import OutputError, atomic_write_files
 from . import effects as E
-from .logs import write_log
+from .logs import LogError, format_log
 from .model import SensorModel, SensorPlant
 from .testbed import Exp4, run_exp4
 
@@ -119,12 +119,19 @@ class Twin(SensorPlant):
         """Generate the log, write it (CSV, with a ``phase`` column) and the truth sidecar."""
         t, U, Y, phase = self.generate_log()
         path = Path(path)
-        write_log(path, t, U, Y, self.bundle, units=units, extra={"phase": phase})
+        if path.is_dir():
+            raise LogError(f"--out {path}: is a directory; give the log's file name, e.g. "
+                             f"{path / 'measured.csv'}")
         side = truth_path(path)
         truth = self.truth
         truth["units"] = units
         truth["rows"] = int(len(t))
-        atomic_write_text(side, json.dumps(truth, indent=1) + "\n")
+        try:  # the log and its truth sidecar as one set: never a new log beside an old truth
+            atomic_write_files(path.parent, {
+                path.name: format_log(t, U, Y, self.bundle, units=units, extra={"phase": phase}),
+                side.name: json.dumps(truth, indent=1) + "\n"})
+        except (OutputError, NotADirectoryError, FileExistsError) as e:
+            raise LogError(f"--out {path}: cannot write the log there ({e})") from None
         return path, side
 
 

@@ -42,3 +42,30 @@ def test_a_failed_write_leaves_the_old_file_and_no_temporary(tmp_path, monkeypat
         atomic_write_bytes(p, b"new")
     assert p.read_text() == "old"
     assert [q.name for q in tmp_path.iterdir()] == ["keep.txt"]
+
+
+def test_a_set_is_written_whole_or_not_at_all(tmp_path, monkeypatch):
+    from lightloop.controller.bundle import OutputError, atomic_write_files
+
+    atomic_write_files(tmp_path, {"a.npz": b"old a", "b.json": "old b"})
+    calls = []
+    real = os.fsync
+
+    def fail_second(fd):
+        calls.append(fd)
+        if len(calls) == 2:
+            raise OSError("disk full")
+        real(fd)
+
+    monkeypatch.setattr(os, "fsync", fail_second)
+    with pytest.raises(OSError, match="disk full"):
+        atomic_write_files(tmp_path, {"a.npz": b"new a", "b.json": "new b"})
+    monkeypatch.undo()
+    assert (tmp_path / "a.npz").read_bytes() == b"old a"  # the first was staged, never renamed in
+    assert (tmp_path / "b.json").read_text() == "old b"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.npz", "b.json"]
+    # a directory where a file goes: refused before anything is written
+    (tmp_path / "c.csv").mkdir()
+    with pytest.raises(OutputError, match=r"c\.csv: is a directory"):
+        atomic_write_files(tmp_path, {"a.npz": b"newer", "c.csv": "x"})
+    assert (tmp_path / "a.npz").read_bytes() == b"old a"

@@ -84,4 +84,15 @@ def test_out_that_is_a_file_is_refused_before_writing(tmp_path, toy_dir):
         with pytest.raises(ScenarioError, match="--out"):
             write_outputs(trace, summary, out)
     assert f.read_text() == "mine"
+    # a rerun whose last file cannot be written keeps the whole previous set
+    out = tmp_path / "run"
+    write_outputs(trace, summary, out)
+    old = {n: (out / n).read_bytes() for n in ("trace.npz", "summary.json", "trace.csv")}
+    (out / "trace.csv").unlink()
+    (out / "trace.csv").mkdir()
+    summary2 = dict(summary, note="second run")
+    with pytest.raises(ScenarioError, match=r"--out .*trace\.csv: is a directory"):
+        write_outputs(trace, summary2, out)
+    assert (out / "trace.npz").read_bytes() == old["trace.npz"]
+    assert (out / "summary.json").read_bytes() == old["summary.json"]
     shutil.rmtree(toy_dir)

@@ -41,6 +41,20 @@ def test_twin_then_calibrate(tmp_path, toy32_dir, hash_tree, capsys):
     cal = load_bundle(out / "bundle")
     assert [e["name"] for e in cal.extra["sensor_effects"]] == [e["name"] for e in rep["effects"]]
     assert json.loads((out / "diagnostics.json").read_text())["units"] == "lux"
+    # a rerun that cannot write one of its files keeps the whole previous set, bundle included
+    h_out = hash_tree(out)
+    (out / "diagnostics.json").unlink()
+    (out / "diagnostics.json").mkdir()
+    h_out_dir = hash_tree(out)
+    assert main(["calibrate", "--bundle", str(toy32_dir), "--log", str(log), "--out", str(out),
+                 "--units", "lux", "--effects", "gain", "--no-plots"]) == 2
+    assert "diagnostics.json is a directory" in capsys.readouterr().err
+    assert hash_tree(out) == h_out_dir and h_out != h_out_dir
+    # twin: an --out that is a directory, or below a file, gets a message, not a traceback
+    assert main(["twin", str(toy32_dir), "--out", str(tmp_path)]) == 2
+    assert "is a directory; give the log's file name" in capsys.readouterr().err
+    assert main(["twin", str(toy32_dir), "--out", str(log / "x.csv")]) == 2
+    assert "cannot write the log there" in capsys.readouterr().err
 
 
 def test_twin_params_and_noise_options(tmp_path, toy32_dir, capsys):
