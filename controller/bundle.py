@@ -212,7 +212,10 @@ def _check_ids(where: str, fld: str, items: list[dict[str, Any]]) -> list[str]:
     for i, it in enumerate(items):
         if not isinstance(it, dict) or "id" not in it:
             raise _err(where, f"{fld}[{i}]", "expected an object with an 'id'")
-        ids.append(str(it["id"]))
+        if not isinstance(it["id"], str) or not it["id"]:
+            raise _err(where, f"{fld}[{i}].id", f"expected a non-empty string, got {it['id']!r} "
+                       "(ids are names, e.g. \"F01\")")
+        ids.append(it["id"])
     dup = sorted({x for x in ids if ids.count(x) > 1})
     if dup:
         raise _err(where, fld, f"duplicate ids {dup}; every id must be unique")
@@ -290,17 +293,20 @@ def _validate(man: dict[str, Any], arr: dict[str, np.ndarray], where: str) -> No
             if k not in site:
                 raise _err(mf, f"site.{k}", "missing")
             v = site[k]
-            if not isinstance(v, (int, float)) or not math.isfinite(v):
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
                 raise _err(mf, f"site.{k}", f"expected a number, got {v!r}")
         if not -90 <= site["latitude"] <= 90:
             raise _err(mf, "site.latitude", f"must be in [-90, 90], got {site['latitude']}")
+        if not -180 <= site["longitude"] <= 180:
+            raise _err(mf, "site.longitude", f"must be in [-180, 180] (degrees east), got "
+                       f"{site['longitude']}")
     units = man.get("units")
     if not isinstance(units, dict):
         raise _err(mf, "units", "expected {'reading': 'normalized', 'lux_per_unit': float}")
     if units.get("reading") != "normalized":
         raise _err(mf, "units.reading", f"expected 'normalized', got {units.get('reading')!r}")
     lpu = units.get("lux_per_unit")
-    if not isinstance(lpu, (int, float)) or not math.isfinite(lpu) or lpu <= 0:
+    if isinstance(lpu, bool) or not isinstance(lpu, (int, float)) or not math.isfinite(lpu) or lpu <= 0:
         raise _err(mf, "units.lux_per_unit", f"expected a positive number, got {lpu!r}")
 
     M, N, T = len(sids), len(fids), len(man["times"])

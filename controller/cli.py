@@ -49,16 +49,24 @@ def _simulate(args: argparse.Namespace) -> int:
             f"{summary['iterations']} iterations",
             f"  weights aUc={w['alpha_Uc']:g} aUb={w['alpha_Ub']:g} aE={w['alpha_E']:g}"
             + (f" (+{len(w['schedule']) - 1} scheduled changes)" if w["schedule"] else ""),
-            f"  mean power {en['mean_power_w']:.1f} W over "
-            f"{'the window ' + '-'.join(en['window']) if en['window'] else 'the whole run'}"
-            f" = {_pct(en['pct_of_full_on'])} of fully on"
-            + (f", {_pct(en['pct_of_baseline'])} of the baseline" if en["pct_of_baseline"] is not None else "")
-            + f"; {en['energy_kwh']:.3f} kWh",
+            (f"  mean power {en['mean_power_w']:.1f} W over "
+             f"{'the window ' + '-'.join(en['window']) if en['window'] else 'the whole run'}"
+             f" = {_pct(en['pct_of_full_on'])} of fully on"
+             + (f", {_pct(en['pct_of_baseline'])} of the baseline" if en["pct_of_baseline"] is not None else "")
+             + f"; {en['energy_kwh']:.3f} kWh") if en["n_steps_in_window"] else
+            (f"  no step falls in the energy window {'-'.join(en['window'] or [])} (the run's "
+             f"{en['n_steps']} steps span {_span(trace.times)}), so there are no energy figures; "
+             "set [energy] window = \"all\" or run the hours you want measured"),
             f"  final projected-gradient norm {cv['kkt_final']:.3g} (max {cv['kkt_max']:.3g})",
             f"  wrote {out}/trace.npz, summary.json, trace.csv",
         ]
         print("\n".join(lines), file=sys.stdout)
     return 0
+
+
+def _span(times) -> str:
+    t = list(times or [])
+    return f"{t[0]} to {t[-1]}" if t else "no clock times"
 
 
 def _pct(x) -> str:

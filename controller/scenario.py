@@ -438,6 +438,15 @@ def run_scenario(scn: Scenario, overrides: dict | None = None, *,
             energy_window=scn.window, baseline=baseline, eta=scn.eta)
     except BundleError as e:
         raise ScenarioError(f"{scn.path}: {e}") from None
+    if not all(np.all(np.isfinite(a)) for a in (trace.u, trace.y, trace.J)):
+        from .core import lipschitz
+
+        W_max = np.max(np.atleast_2d(np.asarray(trace.weights, dtype=float)), axis=0)
+        L = lipschitz(model.C if model is not None else bundle.C, bundle.adjacency_index, W_max)
+        raise ScenarioError(
+            f"{scn.path}: key 'run.eta' = {scn.eta!r}: the run diverged (non-finite commands or "
+            f"readings); the projected-gradient law is stable for eta < 2/L = {2 / L:.4g} here "
+            "(leave eta out for the safe default 1/L; docs/controller.md)")
     summary = {"scenario": {"name": scn.name, "path": str(scn.path), "description": scn.description,
                             "overrides": {k: v for k, v in ov.items() if v is not None},
                             "baseline": base_info},

@@ -5,12 +5,14 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from .metrics import SavedRunError
+
 
 class DemoError(ValueError):
     """A user-facing demo error (bad option, missing output folder)."""
 
 
-USER_ERRORS = (DemoError,)
+USER_ERRORS = (DemoError, SavedRunError)
 
 
 def _demo(args: argparse.Namespace) -> int:

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import datetime as _dt
 import json
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -49,9 +50,30 @@ class Run:
         return np.asarray(self.demo.get("hours", np.full(len(self.trace["power_w"]), np.nan)), float)
 
 
+class SavedRunError(ValueError):
+    """A saved run file that cannot be read (damaged or hand-edited): named, with the fix."""
+
+
+def _damaged(path: Path, e: Exception) -> SavedRunError:
+    part = Path(path).parent.name
+    return SavedRunError(f"{path}: cannot be read ({type(e).__name__}: {e}); the saved run is "
+                         f"damaged: rerun it (lightloop demo, or --only the part holding "
+                         f"'{part}') or delete the folder")
+
+
 def load_npz(path: Path) -> dict[str, np.ndarray]:
-    with np.load(path, allow_pickle=False) as z:
-        return {k: np.array(z[k]) for k in z.files}
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            return {k: np.array(z[k]) for k in z.files}
+    except (ValueError, OSError, EOFError, zipfile.BadZipFile) as e:
+        raise _damaged(path, e) from None
+
+
+def read_json(path: Path) -> Any:
+    try:
+        return json.loads(Path(path).read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise _damaged(path, e) from None
 
 
 def load_saved(out_dir: str | Path, npz_name: str) -> tuple[dict[str, np.ndarray], dict[str, Any]] | None:
@@ -62,7 +84,7 @@ def load_saved(out_dir: str | Path, npz_name: str) -> tuple[dict[str, np.ndarray
     d = Path(out_dir)
     if not (d / "meta.json").exists() or not (d / npz_name).exists():
         return None
-    return load_npz(d / npz_name), json.loads((d / "meta.json").read_text())
+    return load_npz(d / npz_name), read_json(d / "meta.json")
 
 
 def load_run(run_dir: str | Path) -> Run | None:
@@ -71,10 +93,8 @@ def load_run(run_dir: str | Path) -> Run | None:
     mp = d / "meta.json"
     if not mp.exists() or not (d / "trace.npz").exists():
         return None
-    meta = json.loads(mp.read_text(encoding="utf-8"))
-    summary = {}
-    if (d / "summary.json").exists():
-        summary = json.loads((d / "summary.json").read_text(encoding="utf-8"))
+    meta = read_json(mp)
+    summary = read_json(d / "summary.json") if (d / "summary.json").exists() else {}
     demo = load_npz(d / "demo.npz") if (d / "demo.npz").exists() else {}
     return Run(key=meta.get("key", d.name), dir=d, meta=meta, trace=load_npz(d / "trace.npz"),
                demo=demo, summary=summary)

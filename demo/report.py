@@ -499,7 +499,7 @@ class Page:
         if not meta_p.exists():
             self.summary.append(("exp4", st, ""))
             return "\n".join(h)
-        meta = json.loads(meta_p.read_text())
+        meta = metrics.read_json(meta_p)
         traces = {}
         for name in ("measured", "calibrated", "uncalibrated"):
             tp = d / name / "trace.npz"
@@ -572,7 +572,7 @@ class Page:
         st, msg = self.section_status("video", mp.exists())
         h = [f"<h2 id='video'>{esc(X.SECTION_TITLES['video'])}</h2>", status_badge(st, msg)]
         if mp.exists():
-            m = json.loads(mp.read_text())
+            m = metrics.read_json(mp)
             h.append(f"<p>{esc(m['experiment'])}, {m['frames']} frames, source: {esc(m['source'])}. "
                      f"{esc(m.get('why_schematic') or '')}</p>")
             if m.get("mp4"):

@@ -103,6 +103,16 @@ def _render_threads(v: Any) -> int | str | None:
     return n
 
 
+def check_scheduler_address(sched: str | None) -> None:
+    """Refuse a ``--scheduler`` that is not ``SCHEME://HOST:PORT`` before Dask sees it."""
+    if not sched:
+        return
+    host = sched.split("://", 1)[1] if "://" in sched else ""
+    if not host or ":" not in host.rsplit("]", 1)[-1]:
+        raise DaskOptionError(f"--scheduler {sched!r}: expected an address like tcp://HOST:8786 "
+                              f"or tls://HOST:8786")
+
+
 def executor_from_args(args: argparse.Namespace) -> Any:
     """A :class:`DaskExecutor` for ``--scheduler``/``--scheduler-file``/``--cluster``, else None."""
     sched, sfile, cluster = (getattr(args, n, None) for n in ("scheduler", "scheduler_file", "cluster"))
@@ -111,9 +121,7 @@ def executor_from_args(args: argparse.Namespace) -> Any:
         return None
     if len(chosen) > 1:
         raise DaskOptionError(f"give only one of {' / '.join(chosen)}")
-    if sched and "://" not in sched:
-        raise DaskOptionError(f"--scheduler {sched!r}: expected an address like tcp://HOST:8786 "
-                              f"or tls://HOST:8786")
+    check_scheduler_address(sched)
     try:
         from .dask_executor import DaskExecutor
     except ImportError as e:  # pragma: no cover - dask missing
@@ -176,6 +184,7 @@ def _doctor(args: argparse.Namespace) -> int:
     if args.scheduler or args.scheduler_file:
         if args.scheduler and args.scheduler_file:
             raise DaskOptionError("give either --scheduler or --scheduler-file, not both")
+        check_scheduler_address(args.scheduler)
         try:
             from distributed import Client
         except ImportError as e:  # pragma: no cover

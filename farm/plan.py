@@ -208,6 +208,15 @@ def stage2(spec: RoomSpec, room: dict[str, Any], q: Quality, cache: Path) -> lis
         raise ValueError("the room has no fixtures")
     if not sensors:
         raise ValueError("the room has no sensors")
+    for what, key, items in (("fixture", "id", fixtures), ("view", "name", room.get("views", []))):
+        seen: dict[str, str] = {}
+        for it in items:
+            name = str(it[key])
+            other = seen.setdefault(_safe(name), name)
+            if other != name:
+                raise ValueError(f"{spec.source}: {what} {key}s {other!r} and {name!r} "
+                                 f"share the basis file name {_safe(name)!r}; rename one "
+                                 "(letters, digits, '-', '_' and '.' are kept as they are)")
     slim = {"fixtures": [{"id": f["id"], "object": f["object"]} for f in fixtures],
             "atlas_objects": room["atlas_objects"], "sun": room.get("sun")}
     E_all = [emission_key(spec, f["id"]) for f in fixtures]

@@ -252,7 +252,10 @@ def bake(room: str | os.PathLike | RoomSpec, out: str | os.PathLike, quality: st
         if fails:
             raise FarmError(failure_report(fails))
         room_desc = json.loads(Path(t1["outputs"][1]).read_text(encoding="utf-8"))
-        tasks = stage2(spec, room_desc, q, cache_p)
+        try:
+            tasks = stage2(spec, room_desc, q, cache_p)
+        except ValueError as e:  # a room the basis plan cannot serve (no fixtures, clashing ids)
+            raise FarmError(str(e)) from None
         for t in tasks:
             t["threads"] = th
         key = bundle_key(t1, tasks, spec)

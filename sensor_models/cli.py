@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 from pathlib import Path
 
 from .angular import AngularError
@@ -83,9 +84,9 @@ def _twin(args) -> int:
 
     b = load_bundle(args.bundle)
     names = parse_names(args.effects, allow_twin_only=True)
-    if args.noise < 0:
-        raise EffectError("--noise must be >= 0")
-    if args.dt <= 0 or args.hold < 1 or args.random_steps < 0:
+    if not math.isfinite(args.noise) or args.noise < 0:
+        raise EffectError(f"--noise must be a number >= 0, got {args.noise}")
+    if not math.isfinite(args.dt) or args.dt <= 0 or args.hold < 1 or args.random_steps < 0:
         raise EffectError("--dt must be > 0, --hold >= 1, --random-steps >= 0")
     plan = LogPlan(dt=args.dt, hold=args.hold, n_random=args.random_steps,
                    controller=not args.no_controller)

@@ -96,3 +96,23 @@ def test_out_that_is_a_file_is_refused_before_writing(tmp_path, toy_dir):
     assert (out / "trace.npz").read_bytes() == old["trace.npz"]
     assert (out / "summary.json").read_bytes() == old["summary.json"]
     shutil.rmtree(toy_dir)
+
+
+@pytest.mark.parametrize("edit, field", [
+    (lambda m: m["units"].__setitem__("lux_per_unit", True), "units.lux_per_unit"),
+    (lambda m: m.__setitem__("site", {"latitude": True, "longitude": 0.0}), "site.latitude"),
+    (lambda m: m.__setitem__("site", {"latitude": 40.0, "longitude": 1000.0}), "site.longitude"),
+    (lambda m: m["fixtures"][0].__setitem__("id", 1), r"fixtures\[0\]\.id"),
+    (lambda m: m["fixtures"][0].__setitem__("id", None), r"fixtures\[0\]\.id"),
+])
+def test_manifest_values_of_the_wrong_kind_are_named(toy_dir, edit, field):
+    _edit_manifest(toy_dir, edit)
+    with pytest.raises(BundleError, match=rf"field '{field}'"):
+        load_bundle(toy_dir)
+
+
+def test_a_diverging_step_size_is_named_with_the_stable_bound(tmp_path, toy_dir):
+    s = tmp_path / "eta.toml"
+    s.write_text(f'bundle = "{toy_dir}"\n[run]\ndaylight = false\nsteps = 3\niterations = 5\neta = 1e308\n')
+    with pytest.raises(ScenarioError, match=r"key 'run\.eta'.*diverged.*eta < 2/L"):
+        run_scenario(load_scenario(s))

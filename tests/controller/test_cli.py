@@ -83,3 +83,14 @@ def test_console_script_runs(setup):
                         str(tmp / "o2"), "-q"], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     assert (tmp / "o2" / "summary.json").exists()
+
+
+def test_a_window_with_no_step_says_so_instead_of_nan(setup, capsys):
+    tmp, bdir, scn = setup
+    s = tmp / "late.toml"
+    s.write_text('bundle = "bundles/toy"\n[run]\ndaylight = true\niterations = 2\n'
+                 '[energy]\nwindow = ["21:10", "21:50"]\n')  # hourly steps: none inside
+    assert cli.main(["simulate", str(s), "--out", str(tmp / "late")]) == 0
+    out = capsys.readouterr().out
+    assert "no step falls in the energy window 21:10-21:50" in out and "nan" not in out
+    assert 'window = "all"' in out

@@ -316,3 +316,21 @@ def test_darkest_sensor_column_recomputed_from_the_traces(demo_out):
         assert re.findall(r"<td>([^<]*)</td>", row)[-1] == want, key
         if key == "exp1a":
             assert abs(q[t, s] - 1.0) < 0.02
+
+
+@pytest.mark.parametrize("damage", ["meta.json", "trace.npz", "exp4-meta"])
+def test_report_on_a_damaged_saved_run_names_the_file(demo_out, tmp_path, capsys, damage):
+    import shutil
+
+    from lightloop import cli
+
+    out, *_ = demo_out
+    copy = tmp_path / "out"
+    shutil.copytree(out / "runs", copy / "runs")
+    target = {"meta.json": copy / "runs" / "exp1a" / "meta.json",
+              "trace.npz": copy / "runs" / "exp1a" / "trace.npz",
+              "exp4-meta": copy / "runs" / "exp4" / "meta.json"}[damage]
+    target.write_bytes(target.read_bytes()[:40])
+    assert cli.main(["report", "--out", str(copy)]) == 2
+    err = capsys.readouterr().err
+    assert str(target) in err and "rerun it" in err

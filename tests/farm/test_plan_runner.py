@@ -195,3 +195,12 @@ def test_worker_runs_as_a_plain_script_like_blender_dash_P(tmp_path):
     assert r.returncode == 0, r.stderr
     assert json.loads(r.stdout.strip().splitlines()[-1])["hash"] == t["hash"]
     assert is_done(t) and json.loads(Path(t["outputs"][0]).read_text())["value"] == 42
+
+
+def test_ids_that_would_share_a_basis_file_are_refused(tiny_data):
+    """'a/b' and 'a_b' both map to fixture_a_b.exr: one bake would overwrite the other."""
+    spec = parse_room(tiny_data, source="tiny.toml")
+    room = fake_room(spec)
+    room["fixtures"][0]["id"], room["fixtures"][1]["id"] = "a/b", "a_b"
+    with pytest.raises(ValueError, match=r"tiny\.toml: fixture ids 'a/b' and 'a_b' share the basis file"):
+        plan.stage2(spec, room, get_quality("draft"), Path("/tmp/x"))

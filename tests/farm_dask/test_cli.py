@@ -36,6 +36,7 @@ def test_no_dask_option_keeps_the_local_pool():
 @pytest.mark.parametrize("argv, match", [
     (["--scheduler", "tcp://127.0.0.1:1", "--cluster", "local"], "only one of"),
     (["--scheduler", "127.0.0.1:8786"], "tcp://HOST"),
+    (["--scheduler", "tcp://127.0.0.1"], "tcp://HOST:8786"),
     (["--cluster", "local", "--tls-cert", "c.pem"], "--tls-ca-file"),
     (["--cluster", "local", "--render-threads", "0"], "at least 1"),
     (["--cluster", "local", "--render-threads", "many"], "positive integer"),
@@ -91,6 +92,12 @@ def test_doctor_on_this_machine(tmp_path, capsys):
         assert rc == 0 and r["problems"] == []
     assert r["paths"] == [{"path": str(tmp_path), "exists": True, "writable": True}]
     assert list(tmp_path.iterdir()) == [], "the check must leave no files behind"
+
+
+@pytest.mark.parametrize("addr", ["notaurl", "tcp://"])
+def test_doctor_refuses_a_malformed_scheduler_address(addr, capsys):
+    with pytest.raises(dask_cli.DaskOptionError, match=r"expected an address like tcp://HOST:8786"):
+        _doctor(["--scheduler", addr], capsys)
 
 
 def test_doctor_flags_a_missing_path(tmp_path, capsys):

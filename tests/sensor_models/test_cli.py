@@ -127,3 +127,10 @@ def test_bad_inputs_give_clear_errors(tmp_path, toy32_dir, capsys, hash_tree):
     assert main(["calibrate", "--bundle", str(toy32_dir), "--log", str(tmp_path / "none.csv"),
                  "--out", str(tmp_path / "o4")]) == 2
     assert "no such measurement log" in _err(capsys)
+
+
+@pytest.mark.parametrize("flag", ["--dt", "--noise"])
+def test_twin_refuses_nan_options(tmp_path, toy32_dir, capsys, flag):
+    assert main(["twin", str(toy32_dir), flag, "nan", "--out", str(tmp_path / "m.csv")]) == 2
+    assert flag in capsys.readouterr().err
+    assert not (tmp_path / "m.csv").exists()
