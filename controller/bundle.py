@@ -237,6 +237,13 @@ def _validate(man: dict[str, Any], arr: dict[str, np.ndarray], where: str) -> No
     for key in ("fixtures", "sensors", "adjacency", "times"):
         if not isinstance(man.get(key), list):
             raise _err(mf, key, f"expected a list, got {type(man.get(key)).__name__}")
+    for key, what in (("lightmaps", "{uv_map, resolution, fixtures, times, ...}"),
+                      ("views", "{view name: {location, fixtures, times, ...}}")):
+        v = man.get(key)
+        if v is not None and not (isinstance(v, dict) and (key != "views" or all(
+                isinstance(x, dict) for x in v.values()))):
+            raise _err(mf, key, f"expected an object {what}, got {type(v).__name__}; re-bake, or "
+                       "remove the key to drop the images")
     fids = _check_ids(mf, "fixtures", man["fixtures"])
     sids = _check_ids(mf, "sensors", man["sensors"])
     if not fids:
@@ -376,11 +383,16 @@ def load_bundle(path: str | os.PathLike) -> Bundle:
         raise BundleError(f"{tp}: missing; the bundle has no transport arrays (C, D)")
     try:
         with np.load(tp, allow_pickle=False) as z:
-            arr = {k: np.array(z[k], dtype=np.float64) for k in z.files}
+            raw = {k: np.array(z[k]) for k in z.files}
     except (ValueError, OSError, EOFError, zipfile.BadZipFile) as e:
         raise BundleError(f"{tp}: cannot be read as a .npz of plain float arrays "
                           f"({type(e).__name__}: {e}); the file is damaged or truncated: re-bake "
                           "the bundle") from None
+    for k, a in raw.items():
+        if not (np.issubdtype(a.dtype, np.floating) or np.issubdtype(a.dtype, np.integer)):
+            raise _err(str(tp), k, f"{a.dtype} values; the transport arrays are real numbers "
+                       "(float64): re-bake, or re-save them as floats")
+    arr = {k: a.astype(np.float64) for k, a in raw.items()}
     _validate(man, arr, str(p))
 
     fixtures = [Fixture(id=str(f["id"]), position=tuple(map(float, f["position"])),

@@ -210,8 +210,11 @@ def exp2_findings(runs: dict[str, metrics.Run]) -> list[tuple[str, bool]]:
         if "exp2-base" in runs:
             pa = metrics.pct_of(runs["exp2a"], runs["exp2-base"], W)
             pb = metrics.pct_of(runs["exp2b"], runs["exp2-base"], W)
+            why = ("" if pb > pa else
+                   " Ours has no such cost, for the reason given under Experiment 1: the brightness "
+                   "term only moves light between fixtures (docs/demo.md, \"Uniformity and energy\").")
             f.append((f"... at an energy cost (paper 50 % -> 55 % of the no-daylight baseline): ours "
-                      f"{pa:.1f} % -> {pb:.1f} %.", pb > pa))
+                      f"{pa:.1f} % -> {pb:.1f} %." + why, pb > pa))
     return f
 
 

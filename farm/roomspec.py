@@ -395,6 +395,9 @@ def resolve_room(room: str | Path) -> Path:
         return p.resolve()
     if (BUILTIN_DIR / f"{room}.toml").exists():
         return (BUILTIN_DIR / f"{room}.toml").resolve()
+    if p.suffix.lower() in (".toml", ".blend"):
+        raise RoomSpecError(f"{p}: room files end in lower-case '.toml' or '.blend'; rename it to "
+                            f"{p.with_suffix(p.suffix.lower()).name}")
     raise RoomSpecError(f"{room!r}: not a built-in room, a .toml spec or a .blend file; "
                         f"built-in rooms: {', '.join(builtin_rooms())}")
 
@@ -432,8 +435,9 @@ def parse_room(data: dict[str, Any], source: str = "<memory>") -> RoomSpec:
                  "adjacency", "blend", "sensor_defaults"}
     r.unknown(data, "", top_known)
     name = r.str_(data, "", "name")
-    if not re.fullmatch(r"[A-Za-z0-9_.-]+", name):
-        raise r.err("name", f"{name!r}: use letters, digits, '-', '_' or '.' only")
+    if not re.fullmatch(r"[A-Za-z0-9_.-]+", name) or set(name) == {"."}:
+        raise r.err("name", f"{name!r}: use letters, digits, '-', '_' or '.' only (not only dots: "
+                    "the name becomes a folder)")
     description = data.get("description", "")
 
     blend = data.get("blend")
@@ -659,7 +663,7 @@ def parse_room(data: dict[str, Any], source: str = "<memory>") -> RoomSpec:
         if not re.fullmatch(r"[A-Za-z0-9_-]+", nm):
             raise r.err(f + ".name", f"{nm!r}: use letters, digits, '-' or '_' only")
         res = vt.get("resolution", [960, 540])
-        if not (isinstance(res, list) and len(res) == 2 and all(isinstance(x, int) and x > 0 for x in res)):
+        if not (isinstance(res, list) and len(res) == 2 and all(isinstance(x, int) and not isinstance(x, bool) and x > 0 for x in res)):
             raise r.err(f + ".resolution", f"expected [width, height] in pixels, got {res!r}")
         loc = r.vec(vt, f, "location", 3, length=True)
         look = r.vec(vt, f, "look_at", 3, length=True)
@@ -676,6 +680,14 @@ def parse_room(data: dict[str, Any], source: str = "<memory>") -> RoomSpec:
                     daylight=daylight, views=tuple(views), blend=blend, source=source)
 
 
+def _check_id(r: _R, f: str, v: Any) -> str:
+    """A fixture or sensor id: a non-empty name without path separators (ids name files)."""
+    s = str(v)
+    if not s.strip() or "/" in s or "\\" in s:
+        raise r.err(f + ".id", f"{s!r}: give a non-empty name without '/' or '\\', e.g. 'F01'")
+    return s
+
+
 def _fixture(r: _R, ft: Any, f: str, default_id: str, base: dict | None = None) -> FixtureSpec:
     if not isinstance(ft, dict):
         raise r.err(f, "expected a table")
@@ -684,7 +696,7 @@ def _fixture(r: _R, ft: Any, f: str, default_id: str, base: dict | None = None) 
     r.unknown(d, f, {"id", "kind", "position", "size", "aim", "beam_spread_deg", "lumens",
                      "power_w", "primaries", "housing", "depth"})
     kind = r.str_(d, f, "kind", choices=FIXTURE_KINDS)
-    fid = str(d.get("id", default_id))
+    fid = _check_id(r, f, d.get("id", default_id))
     size = r.vec(d, f, "size", 2, length=True, positive=True)
     if kind == "can" and abs(size[0] - size[1]) > 1e-9:
         raise r.err(f + ".size", f"a can's circular diffuser has one diameter: give [d, d], got {list(size)}")
@@ -724,7 +736,7 @@ def _sensor(r: _R, st: Any, f: str, default_id: str, sdef: dict, base: dict | No
         raise r.err(f + ".direction", "must be a non-zero direction")
     n = math.hypot(*direc)
     fx = d.get("fixture")
-    return SensorSpec(id=str(d.get("id", default_id)), position=r.vec(d, f, "position", 3, length=True),  # type: ignore[arg-type]
+    return SensorSpec(id=_check_id(r, f, d.get("id", default_id)), position=r.vec(d, f, "position", 3, length=True),  # type: ignore[arg-type]
                       direction=tuple(x / n for x in direc),  # type: ignore[arg-type]
                       model=r.str_(d, f, "model", "ideal-disc", choices=SENSOR_MODELS),
                       fov_deg=r.num(d, f, "fov_deg", 180.0, lo=1.0, hi=180.0),

@@ -38,7 +38,7 @@ from ..controller.bundle import Bundle, BundleError, atomic_write_files, load_bu
 from . import angular as _ang
 from . import diagnosis as D
 from . import effects as E
-from .fitting import PROBES, FitData, Fitter, Selection, select_effects, split_blocks
+from .fitting import PROBES, FitData, Fitter, Selection, block_count, select_effects, split_blocks
 from .logs import MeasurementLog, read_log
 from .model import SensorModel, SensorPlant, normalise_specs
 
@@ -115,6 +115,10 @@ def calibrate(bundle: Bundle | str | os.PathLike, log: MeasurementLog | str | os
         notes.append("angular_response not tried: the bundle has no angle-resolved transport "
                      "(C_by_angle)")
     ctx = E.Context.from_bundle(b, float(lg.t[0]), float(lg.t[-1]))
+    used = block_count(lg.n_rows, n_blocks)
+    if used != n_blocks:
+        notes.append(f"{n_blocks} time blocks asked for, {used} used: blocks need at least 4 of the "
+                     f"log's {lg.n_rows} rows, and there are at least 2")
     train, test = split_blocks(lg.n_rows, n_blocks, holdout_every)
     data = FitData(lg.t, lg.U, lg.Y, lg.observed, train, test)
     fitter = Fitter(ctx, data)
@@ -150,7 +154,7 @@ def calibrate(bundle: Bundle | str | os.PathLike, log: MeasurementLog | str | os
         "rows": lg.n_rows, "units": lg.units, "dropped_rows": lg.dropped_rows,
         "observed_sensors": sorted({ctx.sensor_ids[c // 3] for c in fitter.cols}),
         "extra_columns": {k: _summ(v) for k, v in lg.extra.items()},
-        "split": {"n_blocks": n_blocks, "holdout_every": holdout_every,
+        "split": {"n_blocks": used, "holdout_every": holdout_every,
                   "train_rows": int(train.sum()), "test_rows": int(test.sum()),
                   "test_spans_s": [[float(lg.t[a]), float(lg.t[b_ - 1])]
                                    for a, b_ in D.segments(test)]},

@@ -59,6 +59,16 @@ def add_commands(subparsers) -> None:
     c.set_defaults(func=_calibrate)
 
 
+def _effect_names(text: str, **kw) -> list[str]:
+    """``--effects`` parsed, its errors naming the option."""
+    from .effects import parse_names
+
+    try:
+        return parse_names(text, **kw)
+    except EffectError as e:
+        raise EffectError(f"--effects {text!r}: {e}") from None
+
+
 def _load_params(text: str | None) -> dict | None:
     if not text:
         return None
@@ -79,11 +89,10 @@ def _load_params(text: str | None) -> dict | None:
 
 def _twin(args) -> int:
     from ..controller.bundle import load_bundle
-    from .effects import parse_names
     from .twin import LogPlan, make_twin
 
     b = load_bundle(args.bundle)
-    names = parse_names(args.effects, allow_twin_only=True)
+    names = _effect_names(args.effects, allow_twin_only=True)
     if not math.isfinite(args.noise) or args.noise < 0:
         raise EffectError(f"--noise must be a number >= 0, got {args.noise}")
     if not math.isfinite(args.dt) or args.dt <= 0 or args.hold < 1 or args.random_steps < 0:
@@ -101,9 +110,14 @@ def _twin(args) -> int:
 
 def _calibrate(args) -> int:
     from .calibrate import calibrate
-    from .effects import LIBRARY, parse_names
+    from .effects import LIBRARY
 
-    cands = parse_names(args.effects) if args.effects else list(LIBRARY)
+    if args.blocks < 2:
+        raise EffectError(f"--blocks {args.blocks}: give at least 2 time blocks (one is held out)")
+    cands = _effect_names(args.effects) if args.effects is not None else list(LIBRARY)
+    if args.effects is not None and not cands:
+        raise EffectError(f"--effects {args.effects!r} names no effect; list some (known: "
+                          f"{', '.join(LIBRARY)}) or leave --effects out for the whole library")
     res = calibrate(args.bundle, args.log, args.out, units=args.units,
                     missing="drop" if args.drop_incomplete else "error", candidates=cands,
                     n_blocks=args.blocks, plots=not args.no_plots)

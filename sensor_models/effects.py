@@ -19,6 +19,7 @@ calibrator reports structure it cannot explain instead of fitting it away; so is
 
 from __future__ import annotations
 
+import difflib
 import math
 from dataclasses import dataclass, field
 from typing import Any
@@ -666,7 +667,9 @@ def get(name: str, *, allow_twin_only: bool = False) -> Effect:
     """The effect called ``name`` (exact library names); clear error otherwise."""
     ok = LIBRARY + (TWIN_ONLY if allow_twin_only else ())
     if name not in ok:
-        raise EffectError(f"unknown effect {name!r}; known effects: {', '.join(ok)}")
+        close = difflib.get_close_matches(name, ok, n=1)
+        hint = f"did you mean {close[0]!r}? " if close else ""
+        raise EffectError(f"unknown effect {name!r}; {hint}known effects: {', '.join(ok)}")
     return EFFECTS[name]
 
 

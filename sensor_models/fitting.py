@@ -186,10 +186,16 @@ class FitData:
     test: np.ndarray       # (T,) bool
 
 
+def block_count(T: int, n_blocks: int) -> int:
+    """The number of blocks :func:`split_blocks` uses: ``n_blocks`` within [2, T // 4]
+    (at least 4 rows a block)."""
+    return max(2, min(int(n_blocks), T // 4))
+
+
 def split_blocks(T: int, n_blocks: int = 9, holdout_every: int = 3) -> tuple[np.ndarray, np.ndarray]:
     """Train / held-out masks from contiguous time blocks: block b is held out when
     b % holdout_every == 1 (blocks 1, 4, 7 of 9: a third, spread over the log)."""
-    n_blocks = max(2, min(int(n_blocks), T // 4))
+    n_blocks = block_count(T, n_blocks)
     edges = np.linspace(0, T, n_blocks + 1).round().astype(int)
     test = np.zeros(T, dtype=bool)
     for b in range(n_blocks):

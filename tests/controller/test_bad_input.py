@@ -116,3 +116,21 @@ def test_a_diverging_step_size_is_named_with_the_stable_bound(tmp_path, toy_dir)
     s.write_text(f'bundle = "{toy_dir}"\n[run]\ndaylight = false\nsteps = 3\niterations = 5\neta = 1e308\n')
     with pytest.raises(ScenarioError, match=r"key 'run\.eta'.*diverged.*eta < 2/L"):
         run_scenario(load_scenario(s))
+
+
+def test_complex_or_text_transport_and_mistyped_image_entries_are_named(toy_dir):
+    tp = toy_dir / "transport.npz"
+    with np.load(tp) as z:
+        arr = {k: np.array(z[k]) for k in z.files}
+    good = dict(arr)
+    arr["C"] = arr["C"].astype(complex)
+    np.savez(tp, **arr)
+    with pytest.raises(BundleError, match=r"field 'C': complex128 values.*real numbers"):
+        load_bundle(toy_dir)
+    np.savez(tp, **good)
+    for key, bad in (("lightmaps", [1, 2]), ("views", {"cam": 3})):
+        _edit_manifest(toy_dir, lambda m, key=key, bad=bad: m.__setitem__(key, bad))
+        with pytest.raises(BundleError, match=rf"field '{key}': expected an object"):
+            load_bundle(toy_dir)
+        _edit_manifest(toy_dir, lambda m, key=key: m.pop(key))
+    load_bundle(toy_dir)

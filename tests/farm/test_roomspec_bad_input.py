@@ -31,3 +31,28 @@ def test_unreadable_room_files(tmp_path):
     (tmp_path / "dir.toml").mkdir()
     with pytest.raises(RoomSpecError, match="is a directory"):
         load_room(str(tmp_path / "dir.toml"))
+
+
+@pytest.mark.parametrize("kw, field", [
+    ({"id_format": "../F{n}"}, r"fixture_grid\[0\]"), ({"id_format": " "}, r"fixture_grid\[0\]"),
+])
+def test_ids_that_are_paths_or_blank_are_refused(kw, field):
+    with pytest.raises(RoomSpecError, match=rf"field '{field}.*\.id'.*without '/'"):
+        parse_room(_grid(**kw), source="t.toml")
+
+
+def test_room_name_of_dots_and_boolean_resolution_are_refused():
+    d = _grid()
+    d["name"] = ".."
+    with pytest.raises(RoomSpecError, match=r"field 'name'.*only dots"):
+        parse_room(d, source="t.toml")
+    d = _grid(sensor={})
+    d["views"] = [{"name": "v", "location": [1, 0.2, 1.5], "look_at": [1, 1, 1], "resolution": [True, 5]}]
+    with pytest.raises(RoomSpecError, match=r"views\[0\]\.resolution"):
+        parse_room(d, source="t.toml")
+
+
+def test_an_upper_case_suffix_is_told_to_rename_not_that_it_is_no_built_in_room(tmp_path):
+    (tmp_path / "TINY.TOML").write_text("name = 'x'\n")
+    with pytest.raises(RoomSpecError, match=r"rename it to TINY\.toml"):
+        load_room(str(tmp_path / "TINY.TOML"))

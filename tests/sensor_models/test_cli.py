@@ -134,3 +134,23 @@ def test_twin_refuses_nan_options(tmp_path, toy32_dir, capsys, flag):
     assert main(["twin", str(toy32_dir), flag, "nan", "--out", str(tmp_path / "m.csv")]) == 2
     assert flag in capsys.readouterr().err
     assert not (tmp_path / "m.csv").exists()
+
+
+def test_calibrate_option_errors_name_the_option(tmp_path, toy32_dir, capsys):
+    log = tmp_path / "m.csv"
+    assert main(["twin", str(toy32_dir), "--effects", "gain", "--noise", "0.001", "--random-steps", "8",
+                 "--no-controller", "--out", str(log)]) == 0
+    capsys.readouterr()
+    base = ["calibrate", "--bundle", str(toy32_dir), "--log", str(log), "--no-plots"]
+    assert main(base + ["--out", str(tmp_path / "a"), "--blocks", "0"]) == 2
+    assert "--blocks 0" in capsys.readouterr().err
+    assert main(base + ["--out", str(tmp_path / "b"), "--effects", ","]) == 2
+    assert "names no effect" in capsys.readouterr().err
+    assert main(base + ["--out", str(tmp_path / "c"), "--effects", "gian"]) == 2
+    err = capsys.readouterr().err
+    assert "--effects 'gian'" in err and "did you mean 'gain'" in err
+    # more blocks than the log can fill: used fewer, and the report says so
+    assert main(base + ["--out", str(tmp_path / "d"), "--effects", "gain", "--blocks", "5000"]) == 0
+    diag = json.loads((tmp_path / "d" / "diagnostics.json").read_text())
+    assert diag["split"]["n_blocks"] < 5000
+    assert any("5000 time blocks asked for" in n for n in diag["notes"])
