@@ -28,6 +28,7 @@ from typing import Any, Callable, Iterable, Sequence
 
 import numpy as np
 
+from ..bundle import UserError, sensor_of_fixture
 from . import presets as _presets
 
 FIXTURE_PROP = "lightloop_u"             # object custom property: the fixture's RGB command
@@ -37,7 +38,7 @@ DAYLIGHT_PROP = "lightloop_daylight"     # scene custom property: weight of the 
 NOMINAL_PROP = "lightloop_nominal"       # object/light custom property: full-white strength
 
 
-class AddonError(Exception):
+class AddonError(UserError):
     """A user-facing problem (bad bundle path, no matching fixtures...): reported, no traceback."""
 
 
@@ -188,7 +189,7 @@ class RunResult:
 
 
 def simulate_kwargs(bundle, s: RunSettings) -> tuple[Any, dict, int, int, float]:
-    """Arguments for ``controller.simulate.simulate``: (sub-bundle, kwargs, a, n, dt)."""
+    """Arguments for ``scenario.simulate.simulate``: (sub-bundle, kwargs, a, n, dt)."""
     from ..controller.core import Weights
 
     a, b = step_range(bundle, s)
@@ -219,7 +220,7 @@ def run(bundle, s: RunSettings, *, with_baseline: bool = True) -> RunResult:
     relative to it.
     """
     from ..controller.core import Weights
-    from ..controller.simulate import simulate
+    from ..scenario.simulate import simulate
 
     sub, kw, a, n, dt = simulate_kwargs(bundle, s)
     base_trace = base_summary = None
@@ -369,17 +370,8 @@ def match_fixtures(fixtures: Sequence[tuple[str, str | None]],
 
 
 def sensor_for_fixture(bundle, fixture_id: str) -> int:
-    """The sensor that watches ``fixture_id``: its ``"fixture"`` field, else the sensor at the
-    same index when counts match, else the one nearest (horizontally) to the fixture."""
-    n = bundle.fixture_index(fixture_id)
-    for m, s in enumerate(bundle.sensors):
-        if str(s.extra.get("fixture", "")) == fixture_id:
-            return m
-    if bundle.n_sensors == bundle.n_fixtures:
-        return n
-    fp = np.asarray(bundle.fixtures[n].position[:2])
-    d = [float(np.hypot(*(np.asarray(s.position[:2]) - fp))) for s in bundle.sensors]
-    return int(np.argmin(d))
+    """The sensor that watches ``fixture_id`` (the one rule, ``bundle.views.sensor_of_fixture``)."""
+    return sensor_of_fixture(bundle, bundle.fixture_index(fixture_id))
 
 
 # ---------------------------------------------------------------------------------------
@@ -435,7 +427,7 @@ class Debouncer:
 # ---------------------------------------------------------------------------------------
 def energy_lines(summary: dict) -> list[str]:
     """Lines like ``Energy 08:00-20:00: 79.1 % of baseline, 39.0 % of fully on`` from a
-    ``controller.simulate`` summary (its ``"energy"`` entry)."""
+    ``scenario.simulate`` summary (its ``"energy"`` entry)."""
     en = summary.get("energy") if isinstance(summary.get("energy"), dict) else {}
 
     def num(k):

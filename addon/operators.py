@@ -20,7 +20,7 @@ from .logic import AddonError
 
 
 def _user_errors():
-    from ..controller.bundle import BundleError
+    from ..bundle import BundleError
 
     return (AddonError, BundleError, FileNotFoundError, NotADirectoryError, PermissionError)
 

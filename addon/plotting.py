@@ -152,7 +152,7 @@ def write_png(rgba_bottom_up: np.ndarray, path) -> None:
     import struct
     import zlib
 
-    from ..controller.bundle import atomic_write_bytes
+    from ..bundle import atomic_write_bytes
 
     top_down = np.clip(np.asarray(rgba_bottom_up)[::-1] * 255.0 + 0.5, 0, 255).astype(np.uint8)
     h, w = top_down.shape[:2]

@@ -26,7 +26,7 @@ from pathlib import Path
 import bpy
 import numpy as np
 
-from ..controller.bundle import display_set
+from ..bundle import display_set
 from ..farm.render import sized_image
 from . import logic, plans
 from .logic import AddonError
@@ -43,7 +43,7 @@ def lightmap_info(bundle, denoised: bool = True) -> dict:
     """The manifest's ``lightmaps`` entry with absolute paths; clear errors when unusable.
 
     With ``denoised`` the farm's OpenImageDenoise display copies are shown where the bake
-    wrote them (``controller.bundle.display_set``; ``"denoised"`` in the result says whether
+    wrote them (``bundle.views.display_set``; ``"denoised"`` in the result says whether
     any was used). The preview is for the eye; the controller never reads these images.
     """
     where = f"{bundle.path}/manifest.json" if bundle.path else "bundle manifest"

@@ -1,7 +1,7 @@
 """``lightloop.export_report``: write a run's trace, summary, plots and a short report (no bpy).
 
 The folder holds the same ``trace.npz`` / ``summary.json`` / ``trace.csv`` as
-``lightloop simulate --out`` (through ``controller.scenario.write_outputs`` when it is
+``lightloop simulate --out`` (through ``scenario.spec.write_outputs`` when it is
 available), plus ``settings.json`` (the panel's settings), ``plot_<fixture>.png`` and
 ``report.md``. Every file is written atomically.
 """
@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..controller.bundle import atomic_write_bytes, atomic_write_text
+from ..bundle import atomic_write_bytes, atomic_write_text
 from . import logic, plotting, presets
 
 
@@ -74,7 +74,7 @@ def write_report(out_dir, bundle, result: logic.RunResult, settings: logic.RunSe
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     try:
-        from ..controller.scenario import write_outputs
+        from ..scenario.spec import write_outputs
 
         write_outputs(result.trace, _plain(result.summary), out)
     except (ImportError, TypeError, AttributeError):

@@ -43,7 +43,7 @@ def bundle_dir(scene) -> Path:
 
 def get_bundle(scene):
     """The scene's bundle, loaded once per change of its files (raises AddonError/BundleError)."""
-    from ..controller.bundle import BundleError, load_bundle
+    from ..bundle import BundleError, load_bundle
 
     p = bundle_dir(scene)
     key = str(p.resolve()) if p.exists() else str(p)

@@ -13,7 +13,8 @@ import time
 import numpy as np
 
 from lightloop.controller.toyroom import make_toy_bundle
-from lightloop.sensor_models import calibrate, make_twin
+from lightloop.scenario.testbed import Exp4
+from lightloop.sensor_models import LogPlan, calibrate, make_twin
 from lightloop.sensor_models.logs import MeasurementLog
 
 
@@ -23,7 +24,7 @@ def main() -> None:
                             (4, 3, ["dimming_curve", "thermal_droop", "gain"])):
         b = make_toy_bundle(nx, ny, n_times=0)
         t0 = time.perf_counter()
-        tw = make_twin(b, effects, 1)
+        tw = make_twin(b, effects, 1, plan=LogPlan(closed_loop=Exp4()))
         t, U, Y, _ = tw.generate_log()
         t1 = time.perf_counter()
         res = calibrate(b, MeasurementLog(t=t, U=U, Y=Y, observed=np.ones(Y.shape[1], bool)))

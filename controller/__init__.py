@@ -1,4 +1,8 @@
-"""Pure-NumPy side: the basis bundle format and the feedback lighting controller.
+"""The control law: the paper's cost, its gradient and the projected-gradient feedback loop.
 
-Never imports bpy. See docs/bundle.md and docs/controller.md.
+Pure NumPy/SciPy; imports nothing of ours but ``bundle``. ``core`` (cost terms, gradients,
+step size, the exact optimum), ``loop`` (the law run against any Plant over time),
+``energy`` (the paper's energy figures), ``toyroom`` (an analytic bundle for tests).
+Wiring a scenario (bundle, plant, weights, schedule) to the law is ``scenario/``'s job.
+See docs/controller.md.
 """

@@ -29,7 +29,7 @@ import datetime as _dt
 
 import numpy as np
 
-from .bundle import Bundle, Fixture, Sensor, normalise
+from ..bundle import Bundle, Fixture, Sensor, normalise
 
 
 def grid_adjacency(nx: int, ny: int, ids: list[str]) -> list[tuple[str, str]]:
@@ -137,3 +137,53 @@ def make_toy_bundle(nx: int = 4, ny: int = 3, *, width: float = 8.0, depth: floa
                   angle_edges_deg=edges,
                   site={"latitude": 42.7284, "longitude": -73.6918,
                         "timezone": "America/New_York", "north_deg": 0.0}).validate("toy")
+
+
+# ---- the coloured toy room (the demo's tests) ----------------------------------------
+#: sensor crosstalk: reading channel (row) per LED channel (column)
+CROSSTALK = np.array([[1.00, 0.18, 0.03],
+                      [0.15, 1.00, 0.14],
+                      [0.03, 0.20, 1.00]])
+TINT_WARM = np.array([1.15, 1.00, 0.80])   # direct sun near the window
+TINT_COOL = np.array([0.85, 1.00, 1.25])   # skylight deep in the room
+
+
+def colourise(b: Bundle, depth: float, crosstalk: np.ndarray = CROSSTALK,
+              warm: np.ndarray = TINT_WARM, cool: np.ndarray = TINT_COOL) -> Bundle:
+    """Apply coloured daylight and sensor crosstalk; returns a new bundle.
+
+    Adds the two colour effects a real room has and the plain toy lacks, because the paper's colour
+    findings (Exp-1c scatters, aUc removes it) hinge on them:
+
+    * **coloured daylight**: direct sun near the window is warmer than the skylight deeper in the
+      room. Each sensor's daylight is tinted by ``tau(y) = (1 - s) tau_warm + s tau_cool`` with
+      ``s = y / depth`` (its distance from the window wall);
+    * **sensor colour crosstalk**: an RGB sensor's channels overlap the LEDs' primaries, so each
+      (sensor, fixture) 3x3 block of ``C`` is ``rho * X`` with a mixing matrix ``X`` (rows: sensor
+      channel, columns: LED channel) instead of diagonal.
+
+    Both are linear maps applied to ``C``, ``D`` and their angle-resolved versions alike (so
+    ``C = sum_b cos(theta_b) C_by_angle[b]`` still holds), then everything is renormalised so
+    ``max C = 1`` as the bundle format requires.
+    """
+    M = b.n_sensors
+    Xbig = np.kron(np.eye(M), np.asarray(crosstalk, float))          # (3M, 3M)
+    s = np.clip(np.array([sn.position[1] for sn in b.sensors]) / depth, 0, 1)
+    tint = ((1 - s)[:, None] * warm[None, :] + s[:, None] * cool[None, :]).ravel()  # (3M,)
+    C = Xbig @ b.C
+    D = (b.D * tint[None, :]) @ Xbig.T
+    Cb = np.einsum("ij,bjk->bik", Xbig, b.C_by_angle) if b.C_by_angle is not None else None
+    Db = (np.einsum("btj,ij->bti", b.D_by_angle * tint[None, None, :], Xbig)
+          if b.D_by_angle is not None else None)
+    Cn, Dn, lpu, ang = normalise(C, D, b.lux_per_unit, C_by_angle=Cb, D_by_angle=Db)
+    out = Bundle(room=b.room, fixtures=b.fixtures, sensors=b.sensors, adjacency=b.adjacency,
+                 times=b.times, C=Cn, D=Dn, lux_per_unit=lpu, site=b.site,
+                 C_by_angle=ang.get("C_by_angle"), D_by_angle=ang.get("D_by_angle"),
+                 angle_edges_deg=b.angle_edges_deg, extra=dict(b.extra))
+    return out.validate(f"toy room {b.room}")
+
+
+def toy_room(name: str = "toy", *, colour: bool = True, **kw) -> Bundle:
+    """``make_toy_bundle(**kw)``, colourised unless ``colour`` is False (see :func:`colourise`)."""
+    b = make_toy_bundle(room=name, **kw)
+    return colourise(b, kw.get("depth", 6.0)) if colour else b

@@ -5,14 +5,13 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from .metrics import SavedRunError
+from ..bundle import UserError
 
 
-class DemoError(ValueError):
+class DemoError(UserError, ValueError):
     """A user-facing demo error (bad option, missing output folder)."""
 
 
-USER_ERRORS = (DemoError, SavedRunError)
 
 
 def _demo(args: argparse.Namespace) -> int:

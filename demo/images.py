@@ -13,7 +13,7 @@ is the LED's channel ``k``, per the bundle contract) and ``S_t`` the daylight ba
 
 Display: one fixed exposure per room (chosen so that the lit setpoint room without daylight
 has its 99th percentile at 0.85, so dimming shows as darkening and the sun can clip), then
-the sRGB transfer function, then 8 bits. EXRs are read with OpenImageIO (imported lazily).
+the sRGB transfer function, then 8 bits. EXRs are read by ``bundle.lightmaps``.
 """
 
 from __future__ import annotations
@@ -23,7 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..controller.bundle import Bundle, atomic_write_bytes, display_set
+from ..bundle import Bundle, BundleError, atomic_write_bytes, display_set
+from ..bundle.lightmaps import image_size, read_exr
 
 MAX_WIDTH = 480  # bases are decimated to at most this width on load (memory, speed)
 MIN_WIDTH = 320  # smaller images are enlarged for display
@@ -45,36 +46,6 @@ class Basis:
 _CACHE: dict[tuple[str, str, str], Basis] = {}
 
 
-def read_exr(path: Path, stride: int = 1) -> np.ndarray:
-    """(H, W, 3) float32 from an EXR (first three channels), decimated by ``stride``."""
-    import OpenImageIO as oiio  # lazy: only the image path needs it
-
-    inp = oiio.ImageInput.open(str(path))
-    if inp is None:
-        raise FileNotFoundError(f"{path}: cannot open image ({oiio.geterror()})")
-    try:
-        px = inp.read_image(0, 0, 0, min(3, inp.spec().nchannels), "float")
-    finally:
-        inp.close()
-    px = np.asarray(px, dtype=np.float32)
-    if px.ndim == 2:
-        px = px[..., None]
-    if px.shape[-1] == 1:
-        px = np.repeat(px, 3, axis=-1)
-    return px[::stride, ::stride, :3]
-
-
-def _image_width(path: Path) -> int:
-    import OpenImageIO as oiio
-
-    inp = oiio.ImageInput.open(str(path))
-    if inp is None:
-        raise FileNotFoundError(f"{path}: cannot open image ({oiio.geterror()})")
-    w = inp.spec().width
-    inp.close()
-    return int(w)
-
-
 def available_bases(bundle: Bundle) -> list[tuple[str, str]]:
     """``[(kind, name), ...]`` of the basis sets the bundle carries, views first."""
     out = []
@@ -90,8 +61,8 @@ def load_basis(bundle: Bundle, kind: str | None = None, name: str | None = None,
                with_times: bool = True) -> Basis | None:
     """Load a camera view (default: the first) or the lightmap atlas; None if the bundle has none.
 
-    Raises FileNotFoundError naming the missing image when the manifest lists one that is not
-    on disk (a partial bake).
+    Raises BundleError naming the image when the manifest lists one that is not on disk or
+    cannot be read (a partial bake).
     """
     if bundle.path is None:
         return None
@@ -110,19 +81,17 @@ def load_basis(bundle: Bundle, kind: str | None = None, name: str | None = None,
     fx_paths, time_paths, denoised = display_set(spec)
     missing = [f for f in bundle.fixture_ids if f not in fx_paths]
     if missing:
-        raise FileNotFoundError(f"{root}/manifest.json: {kind} '{name}' has no basis image for "
+        raise BundleError(f"{root}/manifest.json: {kind} '{name}' has no basis image for "
                                 f"fixtures {missing[:5]}; re-bake the bundle")
     first = root / fx_paths[bundle.fixture_ids[0]]
-    stride = max(1, int(np.ceil(_image_width(first) / MAX_WIDTH)))
-    fixtures = np.stack([read_exr(root / fx_paths[f], stride) for f in bundle.fixture_ids])
+    stride = max(1, int(np.ceil(image_size(first)[0] / MAX_WIDTH)))
+    fixtures = np.stack([read_exr(root / fx_paths[f], stride)[0] for f in bundle.fixture_ids])
     times = None
     if with_times and time_paths:
         imgs = []
         for p in time_paths:
-            imgs.append(read_exr(root / p, stride) if p else np.zeros_like(fixtures[0]))
+            imgs.append(read_exr(root / p, stride)[0] if p else np.zeros_like(fixtures[0]))
         times = np.stack(imgs)
-    if kind == "lightmap":  # value = E/pi; display irradiance-proportional (scale is irrelevant)
-        pass
     b = Basis(kind=kind, name=name, fixtures=fixtures, times=times, denoised=denoised)
     _CACHE[key] = b
     return b

@@ -33,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from ..controller.bundle import reading_luminance
+from ..bundle import UserError, reading_luminance
 
 
 @dataclass
@@ -50,7 +50,7 @@ class Run:
         return np.asarray(self.demo.get("hours", np.full(len(self.trace["power_w"]), np.nan)), float)
 
 
-class SavedRunError(ValueError):
+class SavedRunError(UserError, ValueError):
     """A saved run file that cannot be read (damaged or hand-edited): named, with the fix."""
 
 

@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from ..controller.bundle import atomic_write_bytes
+from ..bundle import atomic_write_bytes
 from . import metrics
 
 RGB = ("tab:red", "tab:green", "tab:blue")

@@ -6,7 +6,7 @@ memory, so ``lightloop report --out out`` reproduces the page exactly. The demo 
 :func:`build_report` at the start (every section "pending") and after each experiment; the
 page is written atomically, so a browser never sees half a file.
 
-Each section has a status line (pending / running / done / not built yet / failed / not run)
+Each section has a status line (pending / running / done / skipped / failed / not run)
 from ``out/demo_state.json``; without that file a section is "done" when its runs exist.
 """
 
@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from .. import __version__
-from ..controller.bundle import atomic_write_text, reading_luminance
+from ..bundle import atomic_write_text, reading_luminance
 from . import experiments as X
 from . import metrics, plots
 from .shade import SHADE_A_UB, load_shade, shade_objectives
@@ -287,14 +287,14 @@ th{background:#f3f3f3} td.l,th.l{text-align:left}
 .status{display:inline-block;padding:1px 8px;border-radius:8px;font-size:.85em;font-weight:600}
 .pending{background:#eee;color:#666} .running{background:#fff3c4;color:#805b00}
 .done{background:#d4f4d4;color:#1d6b1d} .failed{background:#fbd5d5;color:#8b1a1a}
-.notbuilt,.notrun{background:#e1e8f7;color:#2c4a8a}
+.skipped,.notrun{background:#e1e8f7;color:#2c4a8a}
 .ok{color:#1d6b1d} .bad{color:#8b1a1a} img{max-width:100%} .imgs img{max-width:49%}
 .note{color:#555;font-size:.9em}
 """
 
 
 def status_badge(status: str, message: str = "") -> str:
-    cls = {"not built yet": "notbuilt", "not run": "notrun"}.get(status, status)
+    cls = {"not run": "notrun"}.get(status, status)
     m = f" <span class='note'>{esc(message)}</span>" if message else ""
     return f"<p>Status: <span class='status {cls}'>{esc(status)}</span>{m}</p>"
 
@@ -402,8 +402,7 @@ class Page:
                                   r.meta.get("bundle_source", "")), r)
         out = []
         for (room, note, src), r in sorted(first.items(), key=lambda kv: kv[0]):
-            cls = "bad" if src == "stand-in" else "note"
-            out.append(f"<p class='{cls}'>Room <b>{esc(room)}</b>: {esc(note)}{esc(setpoint_lux(r))}</p>")
+            out.append(f"<p class='note'>Room <b>{esc(room)}</b>: {esc(note)}{esc(setpoint_lux(r))}</p>")
         return "".join(out)
 
     # ---- sections ---------------------------------------------------------------------
@@ -666,14 +665,7 @@ class Page:
 
     def header(self) -> str:
         s = self.state
-        parts = s.get("parts") or {}
         li = []
-        for part in ("controller", "farm", "sensor_models"):
-            if part in parts:
-                msg = parts[part]
-                li.append(f"<li>{part}: " + ("built" if msg is None else
-                          f"<span class='status notbuilt'>not built yet</span> "
-                          f"<span class='note'>{esc(msg)}</span>") + "</li>")
         rooms = s.get("rooms") or {}
         for room, r in rooms.items():
             li.append(f"<li>room {esc(room)}: {esc(r.get('status', ''))} &mdash; "

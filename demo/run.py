@@ -2,7 +2,7 @@
 
 Order (chosen so that something real is on the page within minutes, see docs/demo.md):
 
-1. write ``out/report/index.html`` at once, every section "pending" (or "not built yet");
+1. write ``out/report/index.html`` at once, every section "pending";
 2. smart-space (12 fixtures, no windows: the quickest bake) -> Experiment 4;
 3. conference-60 (the big bake) -> Experiment 1, Experiment 3, the video, the weight sweep,
    the daylight what-if (screen shades);
@@ -10,9 +10,8 @@ Order (chosen so that something real is on the page within minutes, see docs/dem
 
 Bundles live in ``out/bundles/<room>`` and are reused by the farm's content-hash cache on the
 next run. After every experiment the run is saved under ``out/runs/<key>`` and the report
-is rebuilt (atomically) from the saved runs. A part of lightloop that is not built yet
-turns its sections into "not built yet" (or, for the farm, a labelled toy stand-in room);
-the demo still runs to the end.
+is rebuilt (atomically) from the saved runs. A section that fails (or does not apply to
+its room) is marked so on the page and the demo goes on to the end.
 """
 
 from __future__ import annotations
@@ -23,7 +22,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
-from ..controller.bundle import Bundle
+from ..bundle import Bundle
 from . import experiments as X
 from . import metrics, pipeline, report, runs, shade, sweep, video
 from .state import State
@@ -51,8 +50,7 @@ class Demo:
         self.say = progress
         self.video_frames = video_frames
         self.bundles: dict[str, tuple[Bundle, str, str]] = {}
-        self.parts = pipeline.part_status()
-        self.state = State(self.out, sections, X.SECTIONS, quality, self.parts)
+        self.state = State(self.out, sections, X.SECTIONS, quality)
         self.runs_dir = self.out / "runs"
 
     # ---- helpers ------------------------------------------------------------------------
@@ -71,38 +69,23 @@ class Demo:
             b, src, note = pipeline.obtain_bundle(room, self.out, self.quality, self.workers,
                                                   self.say, self.injected.get(room))
             dt = time.perf_counter() - t0
-            self.state.room(room, status="ready" if src != "stand-in" else "stand-in (farm not built yet)",
-                            source=src, note=note, seconds=round(dt, 1),
+            self.state.room(room, status="ready", source=src, note=note, seconds=round(dt, 1),
                             fixtures=b.n_fixtures, sensors=b.n_sensors, times=b.n_times)
             self.say(f"[{room}] {b.n_fixtures} fixtures, {b.n_sensors} sensors, {b.n_times} daylight "
                      f"steps ({src}, {dt:.1f} s)")
             self.bundles[room] = (b, src, note)
         return self.bundles[room]
 
-    def need(self, section: str) -> str | None:
-        """Why ``section`` cannot run (a part not built yet), or None."""
-        if self.parts.get("controller"):
-            return f"controller {self.parts['controller']}"
-        if section == "exp4" and self.parts.get("sensor_models"):
-            return f"sensor_models {self.parts['sensor_models']}"
-        return None
-
     # ---- sections -----------------------------------------------------------------------
     def run_section(self, name: str) -> None:
-        why = self.need(name)
-        if why:
-            self.state.section(name, "not built yet", why)
-            self.say(f"[{name}] not built yet: {why}")
-            self.rebuild()
-            return
         t0 = time.perf_counter()
         self.state.section(name, "running", "")
         self.rebuild()
         try:
             msg = getattr(self, f"sec_{name}")()
-        except pipeline.NotBuiltYet as e:
-            self.state.section(name, "not built yet", str(e))
-            self.say(f"[{name}] not built yet: {e}")
+        except pipeline.Skipped as e:
+            self.state.section(name, "skipped", str(e))
+            self.say(f"[{name}] skipped: {e}")
         except Exception as e:
             self.state.section(name, "failed", f"{type(e).__name__}: {e}")
             self.say(f"[{name}] FAILED: {type(e).__name__}: {e}")
@@ -185,9 +168,6 @@ def run_demo(out: str | Path = "out", quality: str = "draft", only: Any = None,
     sections = X.parse_only(only)
     demo = Demo(Path(out), quality, sections, workers, bundles, say, video_frames)
     demo.rebuild()  # the page exists before anything else happens
-    missing = {k: v for k, v in demo.parts.items() if v}
-    for part, why in missing.items():
-        say(f"lightloop demo: {part} is not built yet ({why})")
     say(f"report (fills in as experiments finish): {demo.out / 'report' / 'index.html'}")
     for name in X.SECTIONS:
         if name in sections:

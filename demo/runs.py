@@ -15,7 +15,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from ..controller.bundle import Bundle
+from ..bundle import Bundle, BundleError
 from . import experiments as X
 from . import images, metrics, pipeline
 
@@ -119,7 +119,7 @@ def room_images(bundle: Bundle, u: np.ndarray, daylight: bool, hours: np.ndarray
     """Room images at 07:00 and 14:00 by superposition; {} when the bundle has no bases."""
     try:
         basis = images.load_basis(bundle)
-    except (FileNotFoundError, ImportError, OSError) as e:
+    except (BundleError, ImportError, OSError) as e:
         progress(f"  {exp.key}: no room images ({e})")
         return {}
     if basis is None:

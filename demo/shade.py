@@ -38,7 +38,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from ..controller.bundle import Bundle
+from ..bundle import Bundle
 from . import experiments as X
 from . import metrics, pipeline
 
@@ -90,7 +90,7 @@ def run_shade(bundle: Bundle, out_dir: Path, *, source: str, note: str,
               progress: Callable[[str], None] = print) -> Path:
     """Run every (tau, setting) pair; save ``shade.npz`` + ``meta.json``; return the npz path."""
     if not bundle.n_times:
-        raise pipeline.NotBuiltYet("daylight", f"{bundle.room} has no daylight bases: nothing to shade")
+        raise pipeline.Skipped(f"{bundle.room} has no daylight bases: nothing to scale")
     from ..controller.core import Weights, solve  # the controller is a hard dependency here
 
     t0 = time.perf_counter()

@@ -1,7 +1,7 @@
 """The demo's progress record, ``out/demo_state.json`` (written atomically on every change).
 
 The report reads it for the status line of each section (pending / running / done /
-not built yet / failed / not run) and each room's bundle source; ``lightloop report``
+skipped / failed / not run) and each room's bundle source; ``lightloop report``
 works without it (then a section is "done" when its runs are on disk).
 """
 
@@ -12,10 +12,10 @@ import json
 from pathlib import Path
 from typing import Any
 
-from ..controller.bundle import atomic_write_text
+from ..bundle import atomic_write_text
 
 STATE_FILE = "demo_state.json"
-STATUSES = ("pending", "running", "done", "not built yet", "failed", "not run")
+STATUSES = ("pending", "running", "done", "skipped", "failed", "not run")
 
 
 def now() -> str:
@@ -36,13 +36,13 @@ class State:
     """Mutable demo state; every setter writes the file."""
 
     def __init__(self, out: Path, sections: tuple[str, ...], all_sections: tuple[str, ...],
-                 quality: str, parts: dict[str, str | None]):
+                 quality: str):
         self.out = Path(out)
         old = load_state(self.out)
         old_sections = old.get("sections", {})
         self.data: dict[str, Any] = {
             "started": now(), "finished": None, "quality": quality, "only": list(sections),
-            "parts": parts, "rooms": old.get("rooms", {}), "sections": {},
+            "rooms": old.get("rooms", {}), "sections": {},
         }
         for s in all_sections:
             if s in sections:

@@ -23,7 +23,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from ..controller.bundle import Bundle
+from ..bundle import Bundle
 from . import experiments as X
 from . import metrics, pipeline
 

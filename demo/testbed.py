@@ -7,9 +7,9 @@ bundle seen through hidden ``crosstalk`` and ``angular_response`` effects plus n
 
 1. ``measured.csv``: the twin's identification log (sweeps, random excitation and the
    Experiment-4 controller run), written by ``Twin.write_log``;
-2. ``lightloop calibrate`` on that log (``sensor_models.calibrate``) -> ``report.json``
+2. ``lightloop calibrate`` on that log (``sensor_models.calibration``) -> ``report.json``
    (effects, RMSE/CV(RMSE)/NMBE before and after on held-out data) and a calibrated bundle;
-3. three runs of the Experiment-4 protocol (``sensor_models.testbed.Exp4``: dark start,
+3. three runs of the Experiment-4 protocol (``scenario.testbed.Exp4``: dark start,
    u_sp = [0.3, 0.3, 0.4], aUc = 1, aUb = 0.01, aE = 0 then 0.04 after 30 s, 144 frames in
    60 s) with the controller's model = the ideal bundle, against three plants: the twin
    ("measured"), the calibrated sensor model ("calibrated"), the ideal transport
@@ -21,52 +21,27 @@ Saved under ``out/runs/exp4/``: ``{measured,calibrated,uncalibrated}/trace.npz``
 
 from __future__ import annotations
 
-import importlib
-import inspect
 import json
 import time
 from pathlib import Path
-from typing import Any, Callable
+from typing import Callable
 
 import numpy as np
 
-from ..controller.bundle import Bundle
+from ..bundle import Bundle, sensor_of_fixture
+from ..controller.loop import LinearPlant
+from ..scenario import testbed as tb
+from ..sensor_models.calibration import calibrate
+from ..sensor_models.twin import LogPlan, make_twin
 from . import experiments as X
 from . import pipeline
 
 SEED = 4
 
 
-def _sm(mod: str):
-    return importlib.import_module(f"{pipeline.PKG}.sensor_models.{mod}")
-
-
-def call_calibrate(bundle: Bundle, log: Path, out_dir: Path) -> Any:
-    """Call ``sensor_models.calibrate`` whatever its exact keyword names are."""
-    cal = pipeline.calibrate_fn()
-    params = list(inspect.signature(cal).parameters)
-    names = {"bundle": bundle, "log": log, "log_path": log, "out": out_dir, "out_dir": out_dir,
-             "measured": log}
-    kw = {p: names[p] for p in params if p in names}
-    if len(kw) >= 3:
-        return cal(**kw)
-    return cal(bundle, log, out_dir)
-
-
-def calibrated_plant(bundle: Bundle, effects: list[dict], seconds: float):
-    """A plant applying the calibrated effects (from report.json) to the ideal bundle."""
-    E = _sm("effects")
-    model = _sm("model").SensorModel(E.Context.from_bundle(bundle, 0.0, seconds), effects)
-    return model.plant()
-
-
 def run_exp4(bundle: Bundle, out_dir: Path, *, source: str, note: str,
              progress: Callable[[str], None] = print, seed: int = SEED) -> str:
     t0 = time.perf_counter()
-    make_twin = pipeline.make_twin_fn()
-    pipeline.calibrate_fn()  # fail early ("not built yet") before spending time
-    tb = _sm("testbed")
-    loop = importlib.import_module(f"{pipeline.PKG}.controller.loop")
     exp = tb.Exp4()  # one iteration per frame: see docs/demo.md, "Experiment 4"
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -77,21 +52,22 @@ def run_exp4(bundle: Bundle, out_dir: Path, *, source: str, note: str,
 
     progress(f"  exp4: twin of {bundle.room} with hidden {', '.join(X.EXP4_TWIN_EFFECTS)} "
              f"(seed {seed}); identification log")
-    twin = make_twin(bundle, list(X.EXP4_TWIN_EFFECTS), seed=seed)
+    plan = LogPlan(closed_loop=exp)  # sweeps, random excitation, then the Exp-4 run
+    twin = make_twin(bundle, list(X.EXP4_TWIN_EFFECTS), seed=seed, plan=plan)
     log_path, truth_path = twin.write_log(cal_dir / "measured.csv")
     progress("  exp4: calibrating on the log (lightloop calibrate)")
     tc = time.perf_counter()
-    result = call_calibrate(bundle, Path(log_path), cal_dir)
+    result = calibrate(bundle, Path(log_path), cal_dir)
     report = json.loads((cal_dir / "report.json").read_text())
     progress(f"  exp4: calibration found {[e['name'] for e in report.get('effects', [])]} "
              f"in {time.perf_counter() - tc:.1f} s; held-out RMSE {report.get('rmse_before'):.4g} "
              f"-> {report.get('rmse_after'):.4g}")
 
     plants = {
-        "measured": make_twin(bundle, list(X.EXP4_TWIN_EFFECTS), seed=seed),  # same hidden truth
-        "calibrated": (result.plant() if hasattr(result, "plant")
-                       else calibrated_plant(bundle, report.get("effects", []), exp.seconds)),
-        "uncalibrated": loop.LinearPlant(bundle.C),
+        # the same hidden truth as the log's
+        "measured": make_twin(bundle, list(X.EXP4_TWIN_EFFECTS), seed=seed, plan=plan),
+        "calibrated": result.plant(),
+        "uncalibrated": LinearPlant(bundle.C),
     }
     for name, plant in plants.items():
         tr = tb.run_exp4(bundle, plant, exp)
@@ -104,9 +80,9 @@ def run_exp4(bundle: Bundle, out_dir: Path, *, source: str, note: str,
     meta = {
         "key": "exp4", "room": X.EXP4["room"], "room_name": bundle.room, "bundle_source": source,
         "bundle_note": note, "protocol": exp.to_json(), "twin_effects": list(X.EXP4_TWIN_EFFECTS),
-        "seed": seed, "fixture_index": 0, "sensor_index": pipeline.sensor_of_fixture(bundle, 0),
+        "seed": seed, "fixture_index": 0, "sensor_index": sensor_of_fixture(bundle, 0),
         "fixture_id": bundle.fixture_ids[0],
-        "sensor_id": bundle.sensor_ids[pipeline.sensor_of_fixture(bundle, 0)],
+        "sensor_id": bundle.sensor_ids[sensor_of_fixture(bundle, 0)],
         "calibration": {k: report.get(k) for k in (
             "effects", "rmse_before", "rmse_after", "cv_rmse_before", "cv_rmse_after",
             "nmbe_before", "nmbe_after", "unexplained", "unexplained_detail")},

@@ -23,7 +23,7 @@ from typing import Callable
 
 import numpy as np
 
-from ..controller.bundle import Bundle, atomic_write_bytes, atomic_write_text
+from ..bundle import Bundle, BundleError, atomic_write_bytes, atomic_write_text
 from . import experiments as X
 from . import images, metrics, pipeline
 
@@ -72,7 +72,7 @@ def make_video(run: metrics.Run, bundle: Bundle | None, out_dir: Path,
     if bundle is not None:
         try:
             basis = images.load_basis(bundle, kind="view")
-        except (FileNotFoundError, ImportError, OSError) as e:
+        except (BundleError, ImportError, OSError) as e:
             why = f"camera-view bases unreadable ({e})"
         if basis is None and not why:
             why = "the bundle has no camera-view bases (farm views)"

@@ -3,8 +3,8 @@
 Raw task outputs share one unit, W/m^2 (``farm/photometry.py``): ``C`` rows are ideal
 sensors (``pi`` x mean disc radiance), ``C_by_angle`` bands are ``sum L domega``, ``D``
 rows are daylight readings (zero at night). :func:`assemble` normalises them together
-(``controller.bundle.normalise``: max C = 1) so ``lux_per_unit = 683 * max(C_raw)``,
-writes ``manifest.json`` + ``transport.npz`` with ``controller.bundle.save_bundle``, and
+(``bundle.format.normalise``: max C = 1) so ``lux_per_unit = 683 * max(C_raw)``,
+writes ``manifest.json`` + ``transport.npz`` with ``bundle.format.save_bundle``, and
 adds the lightmaps, camera views and ``room.blend`` (hard links where possible), then
 swaps the finished directory in with a rename.
 """
@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from ..controller.bundle import Bundle, Fixture, Sensor, normalise, save_bundle, swap_in_dir
+from ..bundle import Bundle, Fixture, Sensor, UserError, normalise, save_bundle, swap_in_dir
 from .denoise import METHOD as DENOISE_METHOD, denoise_kinds, denoised_rel
 from .photometry import BAKE_TO_LUX, RAW_TO_LUX
 from .plan import CODE_VERSION, _safe
@@ -30,7 +30,7 @@ from .quality import ANGLE_EDGES_DEG, Quality
 from .roomspec import RoomSpec, auto_adjacency
 
 
-class AssembleError(RuntimeError):
+class AssembleError(UserError, RuntimeError):
     pass
 
 

@@ -4,12 +4,8 @@
 Imports nothing from Dask at import time (``lightloop --help`` stays fast and works
 without Dask); the executor module is imported only when a Dask option is used.
 
-Wiring (farm/cli.py's hooks)::
-
-    from . import dask_cli
-    EXECUTOR_OPTIONS.append(dask_cli.add_executor_arguments)
-    EXECUTOR_FACTORIES.append(dask_cli.executor_from_args)
-    FARM_COMMANDS.append(dask_cli.add_farm_commands)
+``farm/cli.py`` calls :func:`add_executor_arguments` on the ``bake`` parser,
+:func:`executor_from_args` for each bake, and :func:`add_farm_commands` under ``farm``.
 """
 
 from __future__ import annotations
@@ -19,14 +15,11 @@ import json
 import sys
 from typing import Any
 
-from .dask_executor import DaskSetupError  # stdlib-only at import time
+from ..bundle import UserError
 
 
-class DaskOptionError(ValueError):
+class DaskOptionError(UserError, ValueError):
     """Bad or conflicting Dask options (user-facing)."""
-
-
-USER_ERRORS: tuple[type, ...] = (DaskOptionError, DaskSetupError)
 
 
 def _add_connection_arguments(g: argparse._ArgumentGroup, *, with_cluster: bool) -> None:
@@ -148,7 +141,7 @@ def executor_from_args(args: argparse.Namespace) -> Any:
 # lightloop farm doctor
 # ---------------------------------------------------------------------------------------
 def add_farm_commands(farm_subparsers: argparse._SubParsersAction) -> None:
-    """Add ``doctor`` under ``lightloop farm`` (for farm/cli.py's FARM_COMMANDS hook)."""
+    """Add ``doctor`` under ``lightloop farm`` (farm/cli.py calls it)."""
     p = farm_subparsers.add_parser(
         "doctor", help="check that this machine / every Dask worker can bake",
         description="Report Python, bpy/Blender version and Cycles devices on every Dask worker "
@@ -161,20 +154,6 @@ def add_farm_commands(farm_subparsers: argparse._SubParsersAction) -> None:
                         "cache's parent); repeatable")
     p.add_argument("--json", action="store_true", help="print the reports as JSON")
     p.set_defaults(func=_doctor)
-
-
-def add_commands(subparsers: argparse._SubParsersAction) -> None:
-    """Add ``lightloop farm doctor`` to a top-level subparsers object (reusing an existing
-    ``farm`` command group when farm/cli.py made one)."""
-    existing = subparsers.choices.get("farm")
-    if existing is not None:
-        for a in existing._actions:
-            if isinstance(a, argparse._SubParsersAction):
-                if "doctor" not in a.choices:
-                    add_farm_commands(a)
-                return
-    fp = subparsers.add_parser("farm", help="bake-farm tools")
-    add_farm_commands(fp.add_subparsers(dest="farm_command", metavar="FARM_COMMAND"))
 
 
 def _doctor(args: argparse.Namespace) -> int:

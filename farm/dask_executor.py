@@ -49,6 +49,7 @@ import uuid
 from pathlib import Path
 from typing import Any, Callable, TextIO
 
+from ..bundle import UserError
 from .executors import TASK_FN, OnDone, resolve_fn
 
 # One bpy per process: tasks in one worker process must not overlap (bpy has one global
@@ -76,7 +77,7 @@ class FarmTaskError(RuntimeError):
         return self.message
 
 
-class DaskSetupError(RuntimeError):
+class DaskSetupError(UserError, RuntimeError):
     """The Dask cluster could not be reached or started (user-facing)."""
 
 

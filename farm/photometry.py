@@ -19,7 +19,7 @@ import math
 
 import numpy as np
 
-from ..controller.bundle import LUMINANCE_WEIGHTS  # noqa: F401  (the one definition; re-exported)
+from ..bundle import LUMINANCE_WEIGHTS  # noqa: F401  (the one definition; re-exported)
 
 LM_PER_W = 683.0
 BAKE_TO_LUX = LM_PER_W * math.pi  # lux per lightmap (DIFFUSE bake) value

@@ -11,6 +11,8 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, replace
 from typing import Any
 
+from ..bundle import UserError
+
 ANGLE_EDGES_DEG = tuple(float(x) for x in range(0, 91, 10))  # 9 bands of 10 deg (paper: 10 deg steps)
 
 
@@ -86,7 +88,7 @@ PRESETS: dict[str, Quality] = {
 }
 
 
-class QualityError(ValueError):
+class QualityError(UserError, ValueError):
     pass
 
 

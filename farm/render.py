@@ -13,7 +13,6 @@ This is the thin bpy layer everything else in the farm (and the validation suite
 * :func:`set_lightgroups`, :func:`clear_lightgroups`
 * :func:`bake_diffuse` -> (H, W, 3) float array, value = E / pi
 * :func:`render_passes` -> {"Combined": (H, W, 3), "Combined_<group>": ...}
-* :func:`write_exr`, :func:`read_exr` (OpenImageIO, float RGB, string metadata; atomic)
 
 Images are returned top row first (as stored in EXR files); Blender's own image buffers are
 bottom row first, which :func:`bake_diffuse` flips. Units: see ``farm/photometry.py``.
@@ -31,6 +30,7 @@ from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
 
+from ..bundle.lightmaps import read_multilayer
 
 def _bpy():
     import bpy  # noqa: WPS433 (lazy: only the farm's workers need Blender)
@@ -483,7 +483,7 @@ def nishita_table(key: Mapping[str, float], *, cache_dir: str | os.PathLike | No
                              blender=bpy.app.version_string)
         if use_cache:
             try:
-                from ..controller.bundle import atomic_write_text
+                from ..bundle import atomic_write_text
 
                 path.parent.mkdir(parents=True, exist_ok=True)
                 atomic_write_text(path, json.dumps(table.to_json(), indent=1) + "\n")
@@ -804,86 +804,3 @@ def render_passes(scene: Any, *, keep: str | os.PathLike | None = None) -> dict[
         if os.path.exists(tmp):
             os.unlink(tmp)
     return passes
-
-
-def read_multilayer(path: str | os.PathLike) -> dict[str, np.ndarray]:
-    """RGB (and XYZ vector) passes of a (multilayer) EXR keyed by pass name (view-layer prefix
-    stripped)."""
-    import OpenImageIO as oiio
-
-    inp = oiio.ImageInput.open(str(path))
-    if inp is None:
-        raise RuntimeError(f"{path}: cannot open EXR ({oiio.geterror()})")
-    try:
-        spec = inp.spec()
-        names = list(spec.channelnames)
-        data = inp.read_image(0, 0, 0, len(names), oiio.FLOAT)
-    finally:
-        inp.close()
-    data = np.asarray(data, dtype=np.float32).reshape(spec.height, spec.width, len(names))
-    out: dict[str, np.ndarray] = {}
-    groups: dict[str, dict[str, int]] = {}
-    for i, n in enumerate(names):
-        base, _, ch = n.rpartition(".")
-        if not base:
-            base = "Combined"
-        base = base.split(".", 1)[1] if "." in base else base
-        groups.setdefault(base, {})[ch] = i
-    for base, chans in groups.items():
-        for letters in ("RGB", "XYZ"):   # colour passes, and vectors such as "Denoising Normal"
-            if all(c in chans for c in letters):
-                out[base] = data[:, :, [chans[c] for c in letters]].copy()
-                break
-    return out
-
-
-def write_exr(path: str | os.PathLike, rgb: np.ndarray, metadata: Mapping[str, Any] | None = None) -> None:
-    """Write a float32 RGB EXR (top row first) atomically, with string metadata
-    (non-string values are stored as JSON) under ``lightloop:<key>``."""
-    import OpenImageIO as oiio
-
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    a = np.ascontiguousarray(np.asarray(rgb, dtype=np.float32)[:, :, :3])
-    h, w = a.shape[:2]
-    spec = oiio.ImageSpec(w, h, 3, oiio.FLOAT)
-    spec.attribute("compression", "zip")
-    for k, v in (metadata or {}).items():
-        spec.attribute(f"lightloop:{k}", v if isinstance(v, str) else json.dumps(v))
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".tmp.exr", dir=path.parent)
-    os.close(fd)
-    try:
-        out = oiio.ImageOutput.create(tmp)
-        if out is None or not out.open(tmp, spec):
-            raise RuntimeError(f"{path}: cannot write EXR ({oiio.geterror()})")
-        ok = out.write_image(a)
-        out.close()
-        if not ok:
-            raise RuntimeError(f"{path}: EXR write failed ({oiio.geterror()})")
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-
-
-def read_exr(path: str | os.PathLike) -> tuple[np.ndarray, dict[str, Any]]:
-    """(rgb (H, W, 3) float32, metadata dict) of an EXR written by :func:`write_exr`."""
-    import OpenImageIO as oiio
-
-    inp = oiio.ImageInput.open(str(path))
-    if inp is None:
-        raise RuntimeError(f"{path}: cannot open EXR ({oiio.geterror()})")
-    try:
-        spec = inp.spec()
-        data = np.asarray(inp.read_image(0, 0, 0, 3, oiio.FLOAT), dtype=np.float32)
-        meta: dict[str, Any] = {}
-        for p in spec.extra_attribs:
-            if p.name.startswith("lightloop:"):
-                k = p.name.split(":", 1)[1]
-                try:
-                    meta[k] = json.loads(p.value)
-                except (TypeError, ValueError):
-                    meta[k] = p.value
-    finally:
-        inp.close()
-    return data.reshape(spec.height, spec.width, 3), meta

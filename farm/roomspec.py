@@ -25,6 +25,8 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
+from ..bundle import UserError
+
 FT = 0.3048  # metres per foot
 
 Vec3 = tuple[float, float, float]
@@ -60,7 +62,7 @@ SENSOR_MODELS = ("ideal-disc", "cosine", "fisheye")
 DEFAULT_SPREAD = {"panel": 180.0, "troffer": 120.0, "can": 90.0}
 
 
-class RoomSpecError(ValueError):
+class RoomSpecError(UserError, ValueError):
     """A room spec is malformed. The message names the file, the field and the fix."""
 
 

@@ -26,6 +26,7 @@ import tomllib
 from pathlib import Path
 from typing import Any, Callable, TextIO
 
+from ..bundle import UserError
 from .executors import TASK_FN, Executor, WorkerStartError, default_executor
 from .plan import bundle_key, estimate_seconds, stage1, stage2
 from .quality import Quality, get_quality
@@ -33,7 +34,7 @@ from .roomspec import RoomSpec, load_room
 from .worker import sidecar_path
 
 
-class FarmError(RuntimeError):
+class FarmError(UserError, RuntimeError):
     """A bake could not complete (failed tasks are named with their logs)."""
 
 
@@ -291,7 +292,7 @@ def _bundle_current(out: Path, key: str) -> bool:
 
 def _write_report(cache: Path, tasks: list[dict[str, Any]], wall: float) -> None:
     """``<cache>/timings.json``: seconds per task kind (from the sidecars), for docs/farm.md."""
-    from ..controller.bundle import atomic_write_text
+    from ..bundle import atomic_write_text
 
     per: dict[str, list[float]] = {}
     for t in tasks:

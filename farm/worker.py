@@ -47,7 +47,8 @@ if __package__ in (None, ""):  # run as a script by Blender: make the package im
 
 import numpy as np  # noqa: E402
 
-from ..controller.bundle import atomic_write_bytes, atomic_write_text  # noqa: E402
+from ..bundle import atomic_write_bytes, atomic_write_text  # noqa: E402
+from ..bundle.lightmaps import write_exr  # noqa: E402
 from . import denoise as DN  # noqa: E402
 from . import sensors as S  # noqa: E402
 
@@ -221,13 +222,12 @@ def _bake(scene: Any, room: dict[str, Any], q: dict[str, Any]) -> tuple[np.ndarr
 # ---- display-basis writers: the raw basis always, its denoised copy when the quality asks
 def _write_lightmap(task: dict[str, Any], q: dict[str, Any], kind: str, out: str, img: np.ndarray,
                     proxy: Any, extra: dict[str, Any]) -> None:
-    from . import render as R
 
     meta = _lightmap_meta(task, q, extra)
-    R.write_exr(out, img, {**meta, "denoised": False})
+    write_exr(out, img, {**meta, "denoised": False})
     if DN.should_denoise(q, kind):
         den = DN.denoise_lightmap(img, proxy, margin=q["margin_px"])
-        R.write_exr(DN.denoised_path(out), den, {**meta, **DN.denoised_meta(out)})
+        write_exr(DN.denoised_path(out), den, {**meta, **DN.denoised_meta(out)})
 
 
 def _render_display(scene: Any, q: dict[str, Any], kind: str) -> dict[str, np.ndarray]:
@@ -250,12 +250,11 @@ def _render_display(scene: Any, q: dict[str, Any], kind: str) -> dict[str, np.nd
 
 def _write_view(q: dict[str, Any], kind: str, out: str, passes: dict[str, np.ndarray], key: str,
                 meta: dict[str, Any]) -> None:
-    from . import render as R
 
-    R.write_exr(out, passes[key], {**meta, "denoised": False})
+    write_exr(out, passes[key], {**meta, "denoised": False})
     if DN.should_denoise(q, kind):
         den = DN.denoise_view(passes[key], passes["Denoising Albedo"], passes["Denoising Normal"])
-        R.write_exr(DN.denoised_path(out), den, {**meta, **DN.denoised_meta(out)})
+        write_exr(DN.denoised_path(out), den, {**meta, **DN.denoised_meta(out)})
 
 
 def _lightmap_meta(task: dict[str, Any], q: dict[str, Any], extra: dict[str, Any]) -> dict[str, Any]:
@@ -353,7 +352,6 @@ def _view_setup(scene: Any, v: dict[str, Any], q: dict[str, Any]) -> tuple[int, 
 
 def task_view_fixtures(task: dict[str, Any]) -> dict[str, Any]:
     """A named camera view x all fixtures: one render, one light group (and EXR) per fixture."""
-    from . import render as R
     from .photometry import RAW_TO_LUX
 
     p, q = task["params"], task["quality"]

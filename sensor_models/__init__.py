@@ -1,9 +1,10 @@
 """Sensor models, the effect library and calibration against measured data (pure Python).
 
-Never imports bpy. See docs/sensor_models.md (models, effects, formulas) and
-docs/calibration.md (logs, the twin, ``lightloop calibrate``).
+Never imports bpy, and imports nothing of ours but ``bundle``. See docs/sensor_models.md
+(models, effects, formulas) and docs/calibration.md (logs, the twin, ``lightloop calibrate``).
 
-Public API::
+Public API (loaded on first use, so that ``from lightloop.sensor_models.plant import
+plant_from_bundle`` costs only the forward models, not SciPy's statistics)::
 
     make_twin(bundle, effects, seed, *, noise_std=0.003, params=None, plan=None) -> Twin
     calibrate(bundle, log, out_dir=None, **options) -> CalibrationResult
@@ -14,17 +15,34 @@ Public API::
     crosstalk_matrix(led, sensor)            # spectral model (colour-science Ohno LEDs)
 """
 
-from .calibrate import (CalibrationError, CalibrationResult, calibrate, calibrated_bundle,
-                        metrics, plant_from_bundle)
-from .effects import EFFECTS, LIBRARY, Context, EffectError
-from .logs import LogError, MeasurementLog, read_log, write_log
-from .model import SensorModel, SensorPlant
-from .spectral import crosstalk_matrix
-from .testbed import Exp4, plot_comparison, run_exp4
-from .twin import LogPlan, Twin, make_twin, truth_path
+from __future__ import annotations
 
-__all__ = ["CalibrationError", "CalibrationResult", "calibrate", "calibrated_bundle", "metrics",
-           "plant_from_bundle", "EFFECTS", "LIBRARY", "Context", "EffectError", "LogError",
-           "MeasurementLog", "read_log", "write_log", "SensorModel", "SensorPlant",
-           "crosstalk_matrix", "Exp4", "plot_comparison", "run_exp4", "LogPlan", "Twin",
-           "make_twin", "truth_path"]
+import importlib
+
+#: public name -> the module (in this package) that defines it
+_API = {
+    "CalibrationError": "calibration", "CalibrationResult": "calibration",
+    "calibrate": "calibration",
+    "calibrated_bundle": "calibration", "metrics": "calibration",
+    "EFFECTS": "effects", "LIBRARY": "effects", "Context": "effects", "EffectError": "effects",
+    "LogError": "logs", "MeasurementLog": "logs", "read_log": "logs", "write_log": "logs",
+    "SensorModel": "model", "SensorPlant": "model",
+    "plant_from_bundle": "plant",
+    "crosstalk_matrix": "spectral",
+    "ClosedLoop": "twin", "LogPlan": "twin", "Twin": "twin", "make_twin": "twin",
+    "truth_path": "twin",
+}
+
+__all__ = list(_API)
+
+
+def __getattr__(name: str):
+    if name in _API:
+        value = getattr(importlib.import_module(f".{_API[name]}", __name__), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(list(globals()) + __all__)

@@ -23,8 +23,10 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from ..bundle import UserError
 
-class AngularError(ValueError):
+
+class AngularError(UserError, ValueError):
     """A bundle without angle-resolved transport, or a bad s(theta) profile."""
 
 

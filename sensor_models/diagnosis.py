@@ -30,13 +30,12 @@ from __future__ import annotations
 
 import io
 import math
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 from scipy import stats
 
-from ..controller.bundle import CHANNELS
+from ..bundle import CHANNELS
 from .fitting import Fitter, heldout_z
 
 MAX_LAG = 20

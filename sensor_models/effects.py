@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from ..bundle import UserError
 from . import angular as _ang
 from .spectral import random_spectral_crosstalk
 
@@ -34,7 +35,7 @@ LIBRARY = ("gain", "offset", "crosstalk", "angular_response", "dimming_curve",
 TWIN_ONLY = ("light_leak", "sensor_power")
 
 
-class EffectError(ValueError):
+class EffectError(UserError, ValueError):
     """Unknown effect name or malformed effect parameters (message names the fix)."""
 
 

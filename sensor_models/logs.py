@@ -27,12 +27,12 @@ from pathlib import Path
 
 import numpy as np
 
-from ..controller.bundle import CHANNELS, atomic_write_text
+from ..bundle import CHANNELS, UserError, atomic_write_text
 
 MIN_ROWS = 10
 
 
-class LogError(ValueError):
+class LogError(UserError, ValueError):
     """A measurement log is malformed or does not match the bundle."""
 
 

@@ -11,8 +11,10 @@ and seeded Gaussian noise. :meth:`Twin.generate_log` runs a :class:`LogPlan`:
 3. random multi-level excitation: every channel at a random level from ``random_levels``,
    held ``hold`` samples, ``n_random`` times -- mixes channels, reaches saturation, heats
    the LEDs (thermal droop);
-4. optionally the paper's testbed controller run (:class:`.testbed.Exp4`) through
-   ``controller.loop.run`` with the twin as plant.
+4. optionally a closed-loop part: ``plan.closed_loop`` is any :class:`ClosedLoop` (the
+   paper's testbed controller run, ``scenario.testbed.Exp4``, is the one ``lightloop twin``
+   uses) run with the twin as plant. The controller is injected, not imported: the sensor
+   models sit beside the control law, not above it.
 
 The sidecar ``<log>.truth.json`` records the effects and parameters so tests can compare.
 """
@@ -20,17 +22,27 @@ The sidecar ``<log>.truth.json`` records the effects and parameters so tests can
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, fields
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any, Iterable, Protocol
 
 import numpy as np
 
-from ..controller.bundle import OutputError, atomic_write_files
+from ..bundle import OutputError, atomic_write_files
 from . import effects as E
 from .logs import LogError, format_log
 from .model import SensorModel, SensorPlant
-from .testbed import Exp4, run_exp4
+
+
+class ClosedLoop(Protocol):
+    """A closed-loop protocol the twin can append to its log: it drives ``plant.measure``
+    from time ``t0`` on for ``seconds`` seconds (``scenario.testbed.Exp4`` is one)."""
+
+    seconds: float
+
+    def run(self, bundle, plant, t0: float) -> Any: ...
+
+    def to_json(self) -> dict: ...
 
 
 @dataclass
@@ -41,8 +53,7 @@ class LogPlan:
     hold: int = 3                        # samples per held command
     n_random: int = 80                   # random multi-level commands
     random_levels: tuple[float, ...] = (0.0, 0.25, 0.5, 0.75, 1.0)
-    controller: bool = True              # append the Exp-4 controller run
-    exp4: Exp4 = field(default_factory=Exp4)
+    closed_loop: ClosedLoop | None = None  # appended after the open-loop part (e.g. Exp-4)
 
     def open_loop(self, N: int, rng: np.random.Generator) -> tuple[np.ndarray, list[str]]:
         """Commands (R, 3N) and a phase label per row for parts 1-3."""
@@ -68,13 +79,13 @@ class LogPlan:
 
     def duration(self, N: int) -> float:
         d = self.n_open_loop(N) * self.dt
-        if self.controller:
-            d += self.dt + self.exp4.seconds
+        if self.closed_loop is not None:
+            d += self.dt + float(self.closed_loop.seconds)
         return d
 
     def to_json(self) -> dict:
-        d = asdict(self)
-        d["exp4"] = self.exp4.to_json()
+        d = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "closed_loop"}
+        d["closed_loop"] = None if self.closed_loop is None else self.closed_loop.to_json()
         d["levels"], d["random_levels"] = list(self.levels), list(self.random_levels)
         return d
 
@@ -108,9 +119,8 @@ class Twin(SensorPlant):
         for i, u in enumerate(U):
             self.measure(u, i * plan.dt, i)
         n_open = len(U)
-        if plan.controller:
-            t0 = n_open * plan.dt
-            run_exp4(self.bundle, self, plan.exp4, t0=t0)
+        if plan.closed_loop is not None:
+            plan.closed_loop.run(self.bundle, self, n_open * plan.dt)
             phase = phase + ["controller"] * (len(self.history["t"]) - n_open)
         t = np.array(self.history["t"])
         return t, np.array(self.history["u"]), np.array(self.history["y"]), phase

@@ -12,6 +12,7 @@ import importlib
 import time
 from typing import Callable, Iterable
 
+from ...bundle import UserError
 from .report import CaseResult
 
 CASES = {
@@ -31,7 +32,7 @@ NEEDS = {
 QUALITIES = ("draft", "final")
 
 
-class ValidationError(ValueError):
+class ValidationError(UserError, ValueError):
     """A user-facing error of ``lightloop validate`` (bad case name, missing part)."""
 
 

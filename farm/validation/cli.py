@@ -10,9 +10,8 @@ from __future__ import annotations
 import sys
 import time
 
-from .cases import CASES, QUALITIES, ValidationError
+from .cases import CASES, QUALITIES
 
-USER_ERRORS = (ValidationError,)
 
 
 def add_commands(subparsers) -> None:

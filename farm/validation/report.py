@@ -165,7 +165,7 @@ def case_markdown(res: CaseResult, figs: list[str]) -> str:
 def write_report(results: list[CaseResult], out_dir: str | os.PathLike, *, quality: str,
                  total_seconds: float) -> Path:
     """Write ``validation.md`` and the plots into ``out_dir`` (atomic per file)."""
-    from ...controller.bundle import atomic_write_text
+    from ...bundle import atomic_write_text
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

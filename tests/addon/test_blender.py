@@ -57,7 +57,7 @@ def test_extension_builds_and_validates(built_zip):
     assert "Success" in build_extension.validate(ROOT)
     names = zipfile.ZipFile(built_zip).namelist()
     assert "blender_manifest.toml" in names and "__init__.py" in names
-    for must in ("addon/operators.py", "addon/panel.py", "controller/simulate.py", "controller/bundle.py"):
+    for must in ("addon/operators.py", "addon/panel.py", "scenario/simulate.py", "bundle/format.py"):
         assert must in names, must
     for path in names:
         top = path.split("/")[0]
@@ -111,7 +111,7 @@ def test_install_from_zip_enable_disable_twice(built_zip, tmp_path):
     second = r["cycles"][1]["on"]
     assert second["simulate"] == ["FINISHED"] and second["keyed"]
     # the installed copy runs its own controller (relative imports inside bl_ext)
-    assert second["controller_module"] == ["bl_ext.test_repo.lightloop.controller.simulate"]
+    assert second["controller_module"] == ["bl_ext.test_repo.lightloop.scenario.simulate"]
     assert second["prefs"]
 
 

@@ -215,7 +215,7 @@ def test_run_reports_energy_against_the_no_daylight_baseline():
     b = make_toy_bundle(3, 2, n_times=48, floor_res=20)
     s = logic.settings_from_preset("EXP1E")
     res = logic.run(b, s)
-    sim = pytest.importorskip("lightloop.controller.simulate")
+    sim = pytest.importorskip("lightloop.scenario.simulate")
     from lightloop.controller.core import Weights
 
     base, _ = sim.simulate(b, weights=Weights(1.0, 0.001, 0.0), daylight=False,
@@ -231,7 +231,7 @@ def test_run_on_a_time_range_is_the_controller_on_that_slice():
     b = make_toy_bundle(3, 2, n_times=24, floor_res=20)
     s = RunSettings(alpha_uc=1.0, alpha_ub=0.01, step_start=6, step_end=17)
     res = logic.run(b, s, with_baseline=False)
-    sim = pytest.importorskip("lightloop.controller.simulate")
+    sim = pytest.importorskip("lightloop.scenario.simulate")
     from lightloop.controller.core import Weights
 
     sub = logic.time_slice(b, 6, 17)

@@ -7,7 +7,7 @@ import stat
 
 import pytest
 
-from lightloop.controller.bundle import atomic_write_bytes, atomic_write_text
+from lightloop.bundle import atomic_write_bytes, atomic_write_text
 
 
 def test_new_file_gets_the_umask_mode_not_mkstemps_0600(tmp_path):
@@ -45,7 +45,7 @@ def test_a_failed_write_leaves_the_old_file_and_no_temporary(tmp_path, monkeypat
 
 
 def test_a_set_is_written_whole_or_not_at_all(tmp_path, monkeypatch):
-    from lightloop.controller.bundle import OutputError, atomic_write_files
+    from lightloop.bundle import OutputError, atomic_write_files
 
     atomic_write_files(tmp_path, {"a.npz": b"old a", "b.json": "old b"})
     calls = []

@@ -8,8 +8,8 @@ import shutil
 import numpy as np
 import pytest
 
-from lightloop.controller.bundle import BundleError, load_bundle, save_bundle
-from lightloop.controller.scenario import ScenarioError, load_scenario, run_scenario, write_outputs
+from lightloop.bundle import BundleError, load_bundle, save_bundle
+from lightloop.scenario.spec import ScenarioError, load_scenario, run_scenario, write_outputs
 from lightloop.controller.toyroom import make_toy_bundle
 
 

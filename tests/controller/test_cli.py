@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from lightloop import cli
-from lightloop.controller.bundle import load_bundle, save_bundle
+from lightloop.bundle import load_bundle, save_bundle
 from lightloop.controller.toyroom import make_toy_bundle
 
 

@@ -1,8 +1,8 @@
-"""controller.bundle.display_set: which basis images to *show* (raw or denoised copies)."""
+"""bundle.views.display_set: which basis images to *show* (raw or denoised copies)."""
 
 from __future__ import annotations
 
-from lightloop.controller.bundle import display_set
+from lightloop.bundle import display_set
 
 RAW = {"fixtures": {"F1": "lm/f1.exr", "F2": "lm/f2.exr"}, "times": ["", "lm/t1.exr", "lm/t2.exr"]}
 

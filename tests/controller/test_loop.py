@@ -213,7 +213,7 @@ def test_bad_arguments_give_clear_errors(toy):
 
 
 def test_simulate_time_axis_and_argument_errors(toy):
-    from lightloop.controller.simulate import simulate
+    from lightloop.scenario.simulate import simulate
 
     tr, s = simulate(toy, daylight=False)
     assert tr.times == toy.times and np.all(tr.y == tr.u @ toy.C.T)  # clock kept, no daylight

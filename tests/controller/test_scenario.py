@@ -8,10 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from lightloop.controller.bundle import save_bundle
-from lightloop.controller.scenario import (ScenarioError, fixture_for_key, load_scenario,
-                                           run_scenario)
+from lightloop.bundle import find_fixture, save_bundle
 from lightloop.controller.toyroom import make_toy_bundle
+from lightloop.scenario.spec import ScenarioError, load_scenario, run_scenario
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "demo" / "scenarios"
 
@@ -74,7 +73,7 @@ def test_exp3_pools_of_light_on_a_60_fixture_room(room60):
     scn = load_scenario(SCENARIOS / "exp-3.toml")
     assert set(scn.setpoint_fixtures) == {"22", "27", "28", "29", "34"}
     tr, s = run_scenario(scn, {"bundle": str(room60)})
-    from lightloop.controller.bundle import load_bundle
+    from lightloop.bundle import load_bundle
 
     b = load_bundle(room60)
     usp = np.full((60, 3), 0.04)
@@ -114,11 +113,11 @@ def test_schedule_at_local_clock_time(tmp_path, toy_dir):
 
 def test_fixture_keys_exact_or_paper_number():
     b = make_toy_bundle(4, 3, n_times=1)  # ids F01..F12
-    assert fixture_for_key(b, "F05") == 4
-    assert fixture_for_key(b, "5") == 4
-    assert fixture_for_key(b, "12") == 11
+    assert find_fixture(b, "F05") == 4
+    assert find_fixture(b, "5") == 4
+    assert find_fixture(b, "12") == 11
     with pytest.raises(KeyError):
-        fixture_for_key(b, "13")
+        find_fixture(b, "13")
 
 
 # ---- errors name the file, the key and the fix ---------------------------------------------

@@ -13,7 +13,7 @@ import pytest
 
 from lightloop.controller import core
 from lightloop.controller.core import Weights
-from lightloop.controller.simulate import simulate
+from lightloop.scenario.simulate import simulate
 
 U_SP = (0.48, 0.50, 0.52)
 

@@ -13,8 +13,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from lightloop.controller.bundle import save_bundle
-from lightloop.demo.standins import toy_room
+from lightloop.bundle import save_bundle
+from lightloop.controller.toyroom import toy_room
 
 
 def toy_conference(n_times: int = 48):

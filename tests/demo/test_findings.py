@@ -12,7 +12,7 @@ import datetime as dt
 import numpy as np
 import pytest
 
-from lightloop.controller.bundle import load_bundle
+from lightloop.bundle import load_bundle
 
 U_SP = np.array([0.48, 0.50, 0.52])
 

@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from lightloop.controller.bundle import load_bundle, save_bundle
+from lightloop.bundle import BundleError, load_bundle
+from lightloop.bundle.lightmaps import read_exr
 from lightloop.demo import images, metrics
 
 
@@ -56,7 +57,7 @@ def test_missing_basis_image_names_the_fixture(toy_bundles, tmp_path):
     del man["views"]["camera"]["fixtures"][first]
     (dst / "manifest.json").write_text(json.dumps(man))
     images._CACHE.clear()
-    with pytest.raises(FileNotFoundError, match=first):
+    with pytest.raises(BundleError, match=first):
         images.load_basis(load_bundle(dst), kind="view")
 
 
@@ -138,7 +139,7 @@ def test_room_images_use_the_denoised_display_copies_when_the_bake_made_them(toy
     cam = man["views"]["camera"]
     first = next(iter(cam["fixtures"]))
     # a "denoised" copy of one fixture's image: the raw image halved, so it is recognisable
-    raw = images.read_exr(dst / cam["fixtures"][first])
+    raw = read_exr(dst / cam["fixtures"][first])[0]
     rel = "views/camera/denoised/fixture_" + first + ".exr"
     (dst / rel).parent.mkdir(parents=True, exist_ok=True)
     _write_exr(dst / rel, 0.5 * raw)
@@ -152,7 +153,7 @@ def test_room_images_use_the_denoised_display_copies_when_the_bake_made_them(toy
     np.testing.assert_allclose(basis.fixtures[i], 0.5 * raw, rtol=1e-6)
     second = b.fixture_ids[1 - i] if i < 2 else b.fixture_ids[0]
     j = b.fixture_ids.index(second)
-    np.testing.assert_allclose(basis.fixtures[j], images.read_exr(dst / cam["fixtures"][second]))
+    np.testing.assert_allclose(basis.fixtures[j], read_exr(dst / cam["fixtures"][second])[0])
     images._CACHE.clear()
 
 

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from lightloop.controller.bundle import load_bundle
+from lightloop.bundle import load_bundle
 
 
 def _hours(times) -> np.ndarray:
@@ -198,24 +198,26 @@ def test_report_command_without_runs(tmp_path):
         _cli(["report", "--out", str(tmp_path / "nothing")])
 
 
-def test_missing_part_is_reported_not_built_yet(tmp_path, monkeypatch, toy_bundles):
-    """With the controller missing the demo still runs to the end and says so."""
+def test_a_failing_section_is_marked_failed_and_the_demo_goes_on(tmp_path, monkeypatch, toy_bundles):
+    """A section that raises is reported as failed (with the error) on the page and in the
+    terminal; the sections after it still run."""
     from lightloop.demo import pipeline
     from lightloop.demo.run import run_demo
 
-    def missing():
-        raise pipeline.NotBuiltYet("controller", "controller.simulate.simulate missing")
+    def broken(*a, **k):
+        raise RuntimeError("the law diverged (injected)")
 
-    monkeypatch.setattr(pipeline, "simulate_fn", missing)
+    monkeypatch.setattr(pipeline, "simulate", broken)
     lines: list[str] = []
     res = run_demo(tmp_path / "out", "draft", "exp1,sweep", bundles=dict(toy_bundles),
                    progress=lines.append)
-    assert res.sections["exp1"]["status"] == "not built yet"
-    assert res.sections["sweep"]["status"] == "not built yet"
+    assert res.sections["exp1"]["status"] == "failed"
+    assert "injected" in res.sections["exp1"]["message"]
+    assert res.sections["sweep"]["status"] == "done"       # runs on after the failure
     assert res.sections["exp2"]["status"] == "not run"
     text = res.report.read_text()
-    assert "not built yet" in text and "controller.simulate" in text
-    assert any("not built yet" in s for s in lines)
+    assert "failed" in text and "injected" in text
+    assert any("FAILED" in s and "injected" in s for s in lines)
 
 
 def test_shade_table_recomputed_and_optimum_checked(demo_out, toy_bundles):

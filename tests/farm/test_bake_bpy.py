@@ -18,7 +18,8 @@ import pytest
 pytestmark = pytest.mark.bpy
 pytest.importorskip("bpy")
 
-from lightloop.controller.bundle import load_bundle  # noqa: E402
+from lightloop.bundle import load_bundle  # noqa: E402
+from lightloop.bundle.lightmaps import read_exr  # noqa: E402
 from lightloop.farm import bake  # noqa: E402
 from lightloop.farm.photometry import LM_PER_W, area_light_radiance, lumens_to_watts, \
     rectangle_on_axis_irradiance  # noqa: E402
@@ -48,7 +49,6 @@ def test_tiny_bundle_loads_with_every_basis(tiny_bundle):
 
     sc = get_quality("draft").view_scale
     assert v["resolution"] == [round(160 * sc), round(120 * sc)] and "lens_mm" in v["camera"]
-    from lightloop.farm.render import read_exr
 
     img, meta = read_exr(path / lm["fixtures"]["F02"])
     assert img.shape == (128, 128, 3) and meta["fixture"] == "F02" and meta["samples"] == 16
@@ -129,8 +129,8 @@ def test_superposition_two_fixtures_equal_the_sum_of_single_bakes(tiny_bundle):
         proxy = R.join_copies(sc, [sc.objects[n] for n in room["atlas_objects"]])
         return R.bake_diffuse(sc, [proxy], q.lightmap_px).astype(float)
 
-    f1 = R.read_exr(path / "lightmaps/fixture_F01.exr")[0].astype(float)
-    f2 = R.read_exr(path / "lightmaps/fixture_F02.exr")[0].astype(float)
+    f1 = read_exr(path / "lightmaps/fixture_F01.exr")[0].astype(float)
+    f2 = read_exr(path / "lightmaps/fixture_F02.exr")[0].astype(float)
     both = bake_on(["F01", "F02"], seed=7)
     again = bake_on(["F01"], seed=11)  # F01 with another seed: the per-texel noise
     used = (f1 + f2) > 0
@@ -143,7 +143,7 @@ def test_superposition_two_fixtures_equal_the_sum_of_single_bakes(tiny_bundle):
 
 
 def test_simulate_runs_on_the_baked_bundle(tiny_bundle):
-    simulate = pytest.importorskip("lightloop.controller.simulate").simulate
+    simulate = pytest.importorskip("lightloop.scenario.simulate").simulate
     b = load_bundle(tiny_bundle[0])
     trace, summary = simulate(b, iterations=10)
     assert trace.u.shape == (2, 12) and np.all(np.isfinite(trace.y))

@@ -186,8 +186,8 @@ def test_bad_blender_binaries_give_clear_errors(tmp_path):
 # a whole bake through the binary
 # ---------------------------------------------------------------------------------------
 def test_bake_with_blender_binary_equals_the_bpy_module_bundle(shim, tiny_bundle, tmp_path):
-    from lightloop.controller.bundle import load_bundle
-    from lightloop.farm.render import read_exr
+    from lightloop.bundle import load_bundle
+    from lightloop.bundle.lightmaps import read_exr
 
     ref = Path(tiny_bundle[0])
     out = tmp_path / "tiny"

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from lightloop.bundle.lightmaps import read_exr
 from lightloop.farm import denoise as DN
 from lightloop.farm import plan
 from lightloop.farm.quality import PRESETS, get_quality
@@ -224,8 +225,8 @@ def lightmaps(tiny_bundle):
 
     d = {}
     for k, key in (("A", "F01"), ("F2", "F02")):
-        d[k], d[k + "_meta"] = R.read_exr(path / man["fixtures"][key])
-        d["d" + k], d["d" + k + "_meta"] = R.read_exr(path / man["denoised"]["fixtures"][key])
+        d[k], d[k + "_meta"] = read_exr(path / man["fixtures"][key])
+        d["d" + k], d["d" + k + "_meta"] = read_exr(path / man["denoised"]["fixtures"][key])
     d["B"], d["dB"], _ = bake(["F01"], 11)
     d["AB"], d["dAB"], proxy = bake(["F01", "F02"], 12)
     d["dA_here"] = DN.denoise_lightmap(d["A"], proxy, margin=q.margin_px)
@@ -304,8 +305,7 @@ def test_view_denoising_keeps_raw_passes_and_removes_noise(tiny_bundle):
 
 @pytest.mark.bpy
 def test_bundle_lists_denoised_copies_and_keeps_the_raw_bases(tiny_bundle):
-    from lightloop.controller.bundle import load_bundle
-    from lightloop.farm.render import read_exr
+    from lightloop.bundle import load_bundle
 
     path = Path(tiny_bundle[0])
     b = load_bundle(path)  # the loader's contract is unchanged: "denoised" entries are extras

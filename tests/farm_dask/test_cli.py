@@ -14,17 +14,14 @@ pytest.importorskip("distributed")
 
 from lightloop.farm import cli as farm_cli  # noqa: E402
 from lightloop.farm import dask_cli  # noqa: E402
+from lightloop.bundle import UserError  # noqa: E402
 
 
 def _parser() -> argparse.ArgumentParser:
-    """The real ``lightloop bake`` parser with the Dask options added (as the lead wires it)."""
+    """The real ``lightloop bake`` and ``lightloop farm`` parsers (farm/cli.py)."""
     top = argparse.ArgumentParser(prog="lightloop")
     sub = top.add_subparsers(dest="command")
     farm_cli.add_commands(sub)
-    bake = sub.choices["bake"]
-    if "--scheduler" not in bake._option_string_actions:  # not wired into farm/cli.py yet
-        dask_cli.add_executor_arguments(bake)
-    dask_cli.add_commands(sub)
     return top
 
 
@@ -45,7 +42,7 @@ def test_bad_dask_options_are_user_errors(argv, match):
     args = _parser().parse_args(["bake", "tiny", "--out", "x", *argv])
     with pytest.raises(dask_cli.DaskOptionError, match=match):
         dask_cli.executor_from_args(args)
-    assert issubclass(dask_cli.DaskOptionError, dask_cli.USER_ERRORS)
+    assert issubclass(dask_cli.DaskOptionError, UserError)
 
 
 def test_scheduler_option_connects_to_the_running_cluster(cluster):
@@ -118,14 +115,13 @@ def test_doctor_checks_every_worker(cluster, tmp_path, capsys):
     assert list(tmp_path.iterdir()) == [], "the check must leave no files behind"
 
 
-def test_add_commands_reuses_an_existing_farm_group():
-    top = argparse.ArgumentParser()
-    sub = top.add_subparsers(dest="command")
-    fp = sub.add_parser("farm")
-    fsub = fp.add_subparsers(dest="farm_command")
-    fsub.add_parser("other").set_defaults(func=lambda a: 7)
-    dask_cli.add_commands(sub)
-    assert top.parse_args(["farm", "other"]).func(None) == 7
+def test_bake_and_farm_doctor_are_wired_in_the_one_parser():
+    """``lightloop bake`` carries the Dask options and ``lightloop farm doctor`` exists."""
+    from lightloop.cli import build_parser
+
+    top = build_parser()
+    args = top.parse_args(["bake", "tiny", "--out", "x", "--cluster", "local"])
+    assert args.cluster == "local" and args.func.__name__ == "_bake"
     assert top.parse_args(["farm", "doctor"]).func.__name__ == "_doctor"
 
 

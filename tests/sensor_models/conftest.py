@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from lightloop.controller.bundle import save_bundle
+from lightloop.bundle import save_bundle
 from lightloop.controller.toyroom import make_toy_bundle
 
 
@@ -34,12 +34,13 @@ def toy32_dir(tmp_path_factory, toy32):
 @pytest.fixture
 def twin_log():
     """twin_log(bundle, effects, seed, controller=False, noise=0.003) -> (twin, MeasurementLog)."""
+    from lightloop.scenario.testbed import Exp4
     from lightloop.sensor_models import LogPlan, make_twin
     from lightloop.sensor_models.logs import MeasurementLog
 
     def make(bundle, effects, seed, *, controller=False, noise=0.003, params=None):
         tw = make_twin(bundle, effects, seed, noise_std=noise, params=params,
-                       plan=LogPlan(controller=controller))
+                       plan=LogPlan(closed_loop=Exp4() if controller else None))
         t, U, Y, _ = tw.generate_log()
         return tw, MeasurementLog(t=t, U=U, Y=Y, observed=np.ones(Y.shape[1], bool))
 

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from lightloop.sensor_models import EFFECTS, Context, calibrate, metrics
-from lightloop.sensor_models.calibrate import REPORT_KEYS
+from lightloop.sensor_models.calibration import REPORT_KEYS
 
 SIGMA = 0.003
 

@@ -7,7 +7,7 @@ import json
 import pytest
 
 from lightloop.cli import main
-from lightloop.controller.bundle import load_bundle, save_bundle
+from lightloop.bundle import load_bundle, save_bundle
 from lightloop.controller.toyroom import make_toy_bundle
 
 

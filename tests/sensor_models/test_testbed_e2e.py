@@ -7,13 +7,12 @@ from __future__ import annotations
 import json
 
 import numpy as np
-import pytest
 
-from lightloop.controller.bundle import load_bundle, save_bundle
+from lightloop.bundle import load_bundle, save_bundle
 from lightloop.controller.loop import LinearPlant
-from lightloop.controller.simulate import simulate
-from lightloop.sensor_models import (Exp4, calibrate, make_twin, plant_from_bundle,
-                                     plot_comparison, read_log, run_exp4)
+from lightloop.scenario.simulate import simulate
+from lightloop.scenario.testbed import Exp4, plot_comparison, run_exp4
+from lightloop.sensor_models import LogPlan, calibrate, make_twin, plant_from_bundle, read_log
 
 SIGMA = 0.003
 
@@ -27,7 +26,8 @@ def test_testbed_experiment_calibrated_matches_uncalibrated_does_not(tmp_path, t
     save_bundle(toy43, bdir)
     bundle = load_bundle(bdir)
     # the "real" room: hidden crosstalk and angular response, sensor noise
-    twin = make_twin(bundle, ["crosstalk", "angular_response"], seed=2024, noise_std=SIGMA)
+    twin = make_twin(bundle, ["crosstalk", "angular_response"], seed=2024, noise_std=SIGMA,
+                     plan=LogPlan(closed_loop=Exp4()))
     log, _ = twin.write_log(tmp_path / "measured.csv")
     h_in = hash_tree(bdir), hash_tree(log)
     res = calibrate(bundle, read_log(log, bundle), tmp_path / "cal")
@@ -37,7 +37,8 @@ def test_testbed_experiment_calibrated_matches_uncalibrated_does_not(tmp_path, t
     assert res.report["rmse_after"] < 1.1 * SIGMA < res.report["rmse_before"] / 5
 
     # the experiment: measured (a fresh run of the real room), calibrated, uncalibrated
-    real = run_exp4(bundle, make_twin(bundle, twin.truth["effects"], seed=7, noise_std=SIGMA))
+    real = run_exp4(bundle, make_twin(bundle, twin.truth["effects"], seed=7, noise_std=SIGMA,
+                                      plan=LogPlan(closed_loop=Exp4())))
     cal_bundle = load_bundle(tmp_path / "cal" / "bundle")
     cal = run_exp4(bundle, plant_from_bundle(cal_bundle))
     unc = run_exp4(bundle, LinearPlant(bundle.C))
@@ -84,7 +85,7 @@ def test_calibrated_bundle_round_trip_and_plant(tmp_path, toy32, twin_log, hash_
     # the saved plant replays the twin's noise-free behaviour on a new command sequence
     rng = np.random.default_rng(0)
     U = rng.choice([0.0, 0.4, 0.8, 1.0], size=(50, 3 * toy32.n_fixtures))
-    clean = make_twin(toy32, tw.truth["effects"], 0, noise_std=0.0)
+    clean = make_twin(toy32, tw.truth["effects"], 0, noise_std=0.0, plan=LogPlan(closed_loop=Exp4()))
     p = plant_from_bundle(b)
     y_true = np.array([clean.measure(u, i, i) for i, u in enumerate(U)])
     y_cal = np.array([p.measure(u, i, i) for i, u in enumerate(U)])
@@ -107,7 +108,7 @@ def test_simulate_with_calibrated_bundle_dir_replays_fixture_effects(tmp_path, t
     kw = dict(weights=(1.0, 0.01, 0.0), daylight=False, steps=12, iterations=10,
               step_seconds=5.0, initial_u=(0.0, 0.0, 0.0))
     via_dir, _ = simulate(toy32, plant=tmp_path / "out" / "bundle", **kw)
-    truth, _ = simulate(toy32, plant=make_twin(toy32, tw.truth["effects"], 0, noise_std=0.0), **kw)
+    truth, _ = simulate(toy32, plant=make_twin(toy32, tw.truth["effects"], 0, noise_std=0.0, plan=LogPlan(closed_loop=Exp4())), **kw)
     ideal, _ = simulate(toy32, **kw)
     assert _rms(via_dir.y, truth.y) < 0.3 * SIGMA
     assert _rms(ideal.y, truth.y) > 5 * _rms(via_dir.y, truth.y)

@@ -22,7 +22,7 @@ for k in range(1, 4):
 if a.room == "fail":
     print("[bake] FAILED lightmap-F02: worker crashed (log: x.log)", file=sys.stderr, flush=True)
     sys.exit(4)
-from lightloop.controller.bundle import save_bundle  # noqa: E402
+from lightloop.bundle import save_bundle  # noqa: E402
 from lightloop.controller.toyroom import make_toy_bundle  # noqa: E402
 
 b = make_toy_bundle(2, 2, n_times=6, floor_res=16)

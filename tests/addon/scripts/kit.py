@@ -59,7 +59,7 @@ def stack_tile0():
 
 def make_bundle(root, n_times=6, seed=0):
     """Save the toy bundle with lightmaps under ``root``; returns (path, lightmaps dict)."""
-    from lightloop.controller.bundle import save_bundle
+    from lightloop.bundle import save_bundle
     from lightloop.controller.toyroom import make_toy_bundle
 
     b = make_toy_bundle(2, 2, n_times=n_times, floor_res=16)
@@ -163,7 +163,7 @@ def open_session(path):
     Returns ``(bundle, scene, props)``."""
     import bpy
 
-    from lightloop.controller.bundle import load_bundle
+    from lightloop.bundle import load_bundle
 
     bundle = load_bundle(path)
     make_scene(bundle)

@@ -22,7 +22,7 @@ repo_dir = out / "repo"
 repo_dir.mkdir()
 # the scene first: read_factory_settings would also reset the extension repositories
 path, _ = kit.make_bundle(out / "data")
-from lightloop.controller.bundle import load_bundle  # noqa: E402
+from lightloop.bundle import load_bundle  # noqa: E402
 
 kit.make_scene(load_bundle(path))
 bpy.context.preferences.extensions.repos.new(name="test_repo", module="test_repo",
@@ -70,7 +70,7 @@ for i in range(2):
         on["simulate"] = sorted(bpy.ops.lightloop.simulate())
         on["keyed"] = "lightloop_u" in scene.objects["F02"].keys()
         on["controller_module"] = sorted(m for m in sys.modules
-                                         if m.startswith(MOD + ".controller.simulate"))
+                                         if m.startswith(MOD + ".scenario.simulate"))
         on["prefs"] = bpy.context.preferences.addons.get(MOD) is not None
     addon_utils.disable(MOD, default_set=True, handle_error=None)
     off = state()

@@ -3,7 +3,7 @@
 The floor quad spans the lightmap atlas (uv 0..1); an orthographic camera looks straight
 down at it with one pixel per texel, so pixel (i, j) of the render is
 ``albedo (.) (sum_n u_n(t) (.) L_n[i, j] + w_day(t) L_day(t)[i, j])``, computed here from
-the EXR files and the controller trace (``controller.simulate`` called directly).
+the EXR files and the controller trace (``scenario.simulate`` called directly).
 """
 
 import sys
@@ -16,7 +16,7 @@ import numpy as np  # noqa: E402
 
 import kit  # noqa: E402
 from lightloop.controller.core import Weights  # noqa: E402
-from lightloop.controller.simulate import simulate  # noqa: E402
+from lightloop.scenario.simulate import simulate  # noqa: E402
 
 out = kit.env_dir()
 res = {}

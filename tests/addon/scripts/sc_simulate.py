@@ -1,7 +1,7 @@
 """bpy session: lightloop.simulate keys the controller trace; weights re-run; errors; panel.
 
 Writes ``result.json`` in $LIGHTLOOP_TEST_DIR; tests/addon/test_blender.py asserts on it.
-The reference trace comes from ``controller.simulate.simulate`` called directly here with
+The reference trace comes from ``scenario.simulate.simulate`` called directly here with
 the same settings (not through the add-on's own logic).
 """
 
@@ -16,7 +16,7 @@ import numpy as np  # noqa: E402
 
 import kit  # noqa: E402
 from lightloop.controller.core import Weights  # noqa: E402
-from lightloop.controller.simulate import simulate  # noqa: E402
+from lightloop.scenario.simulate import simulate  # noqa: E402
 
 out = kit.env_dir()
 res = {}

@@ -49,16 +49,17 @@ from typing import Any
 
 import numpy as np
 
-from .bundle import Bundle, BundleError, OutputError, atomic_write_files, load_bundle
-from .core import Weights
-from .energy import DEFAULT_WINDOW, parse_clock
-from .loop import Trace, seconds_from_times
+from ..bundle import (Bundle, BundleError, OutputError, UserError, atomic_write_files, find_fixture,
+                      load_bundle)
+from ..controller.core import Weights
+from ..controller.energy import DEFAULT_WINDOW, parse_clock
+from ..controller.loop import Trace, seconds_from_times
 from .simulate import DEFAULT_INITIAL, DEFAULT_SETPOINT, simulate, time_axis
 
 WEIGHT_KEYS = Weights._fields
 
 
-class ScenarioError(ValueError):
+class ScenarioError(UserError, ValueError):
     """A scenario file (or an override) is wrong; the message names the file and the key."""
 
 
@@ -267,7 +268,7 @@ def _toy_bundle(value: str) -> Bundle | None:
     m = _TOY.match(value)
     if not m:
         return None
-    from .toyroom import make_toy_bundle
+    from ..controller.toyroom import make_toy_bundle
 
     nx, ny = (int(m.group(1)), int(m.group(2))) if m.group(1) else (4, 3)
     if not (1 <= nx <= 40 and 1 <= ny <= 40):
@@ -292,26 +293,11 @@ def open_bundle(scn: Scenario, key: str, value: str) -> Bundle:
         raise ScenarioError(f"{scn.path}: key '{key}' = {value!r}: {e}") from None
 
 
-def fixture_for_key(bundle: Bundle, key: str) -> int:
-    """Index of the fixture a ``[setpoint.fixtures]`` key names: its exact id, or, for a
-    plain number like "22", the one fixture whose id ends in that number ("22", "F22",
-    "LED-22", "panel_022"), so the paper's fixture numbers work whatever the id prefix."""
-    ids = bundle.fixture_ids
-    if key in ids:
-        return ids.index(key)
-    if key.isdigit():
-        hits = [i for i, f in enumerate(ids)
-                if (m := re.search(r"(\d+)$", f)) and int(m.group(1)) == int(key)]
-        if len(hits) == 1:
-            return hits[0]
-    raise KeyError(key)
-
-
 def _setpoint(scn: Scenario, bundle: Bundle) -> np.ndarray:
     usp = np.tile(np.asarray(scn.setpoint_u, dtype=float), (bundle.n_fixtures, 1))
     for k, rgb in scn.setpoint_fixtures.items():
         try:
-            usp[fixture_for_key(bundle, k)] = rgb
+            usp[find_fixture(bundle, k)] = rgb
         except KeyError:
             close = difflib.get_close_matches(k, bundle.fixture_ids, n=1)
             hint = f" (did you mean '{close[0]}'?)" if close else ""
@@ -439,7 +425,7 @@ def run_scenario(scn: Scenario, overrides: dict | None = None, *,
     except BundleError as e:
         raise ScenarioError(f"{scn.path}: {e}") from None
     if not all(np.all(np.isfinite(a)) for a in (trace.u, trace.y, trace.J)):
-        from .core import lipschitz
+        from ..controller.core import lipschitz
 
         W_max = np.max(np.atleast_2d(np.asarray(trace.weights, dtype=float)), axis=0)
         L = lipschitz(model.C if model is not None else bundle.C, bundle.adjacency_index, W_max)

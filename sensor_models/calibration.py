@@ -34,20 +34,21 @@ from typing import Any
 
 import numpy as np
 
-from ..controller.bundle import Bundle, BundleError, atomic_write_files, load_bundle, save_bundle
+from ..bundle import Bundle, UserError, atomic_write_files, load_bundle, save_bundle
 from . import angular as _ang
 from . import diagnosis as D
 from . import effects as E
 from .fitting import PROBES, FitData, Fitter, Selection, block_count, select_effects, split_blocks
 from .logs import MeasurementLog, read_log
-from .model import SensorModel, SensorPlant, normalise_specs
+from .model import SensorModel, SensorPlant
+from .plant import plant_from_bundle
 
 REPORT_KEYS = ("effects", "rmse_before", "rmse_after", "cv_rmse_before", "cv_rmse_after",
                "nmbe_before", "nmbe_after", "unexplained", "unexplained_detail")
 LINEAR_BAKEABLE = ("angular_response", "crosstalk", "gain")
 
 
-class CalibrationError(ValueError):
+class CalibrationError(UserError, ValueError):
     """The log cannot be calibrated against this bundle (message says why and what to do)."""
 
 
@@ -343,34 +344,6 @@ def calibrated_bundle(bundle: Bundle, effects: list[dict], *, log_path=None,
         s.model = "calibrated" if effects else s.model
     b.path = None
     return b
-
-
-def plant_from_bundle(bundle: Bundle | str | os.PathLike, *, daylight: bool = True,
-                      noise_std: float = 0.0, seed: int | None = None) -> SensorPlant:
-    """A Plant that reproduces a calibrated bundle's measured behaviour.
-
-    Applies the manifest's ``fixture_effects`` and ``sensor_effects`` that are not already
-    baked into ``C`` (``calibration.baked_into_C``). A bundle without effects gives the
-    ideal linear plant ``y = C u + D[step]``. ``daylight=False`` drops ``D``.
-    """
-    b = bundle if isinstance(bundle, Bundle) else load_bundle(bundle)
-    specs = list(b.extra.get("fixture_effects", [])) + list(b.extra.get("sensor_effects", []))
-    baked = set((b.extra.get("calibration") or {}).get("baked_into_C", []))
-    specs = [s for s in specs if s.get("name") not in baked]
-    ctx = E.Context.from_bundle(b)
-    try:
-        specs = normalise_specs(specs, ctx)
-    except E.EffectError as e:
-        raise BundleError(f"{b.path or 'bundle'}/manifest.json: field 'sensor_effects'/"
-                          f"'fixture_effects': {e}") from None
-    model = SensorModel(ctx, specs, checked=True)
-    D = None
-    if daylight and b.n_times:
-        D = b.D
-        if model.has("angular_response"):
-            s_b = E.EFFECTS["angular_response"].weights(model.params["angular_response"], ctx)
-            D = _ang.daylight(b, s_b) if b.D_by_angle is not None else b.D
-    return model.plant(D=D, noise_std=noise_std, seed=seed)
 
 
 # ---------------------------------------------------------------------------------------

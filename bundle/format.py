@@ -30,19 +30,18 @@ from typing import Any
 
 import numpy as np
 
+from .atomic import swap_in_dir
+from .errors import UserError
+
 FORMAT = "lightloop-bundle"
 VERSION = 1
 CHANNELS = ("r", "g", "b")
 MANIFEST = "manifest.json"
 TRANSPORT = "transport.npz"
 LIGHTMAPS = "lightmaps"
-# A reading's three channels are the renderer's scene-linear Rec.709 RGB (Blender's default
-# working space), so its photometric part is Y = 0.2126 r + 0.7152 g + 0.0722 b; times
-# ``lux_per_unit`` that is illuminance in lux (docs/bundle.md, "Units").
-LUMINANCE_WEIGHTS = (0.2126, 0.7152, 0.0722)
 
 
-class BundleError(ValueError):
+class BundleError(UserError, ValueError):
     """A bundle (or part of one) is malformed. The message names file, field and fix."""
 
 
@@ -419,96 +418,6 @@ def load_bundle(path: str | os.PathLike) -> Bundle:
     )
 
 
-def _new_file_mode(path: Path) -> int:
-    """The mode an ordinary ``open(path, "w")`` would give: the existing file's, or
-    ``0o666`` less the umask (``mkstemp`` makes 0600 files, which a web server or a
-    colleague could not read)."""
-    try:
-        return path.stat().st_mode & 0o7777
-    except OSError:
-        pass
-    try:
-        with open("/proc/self/status") as fh:
-            umask = next(int(ln.split()[1], 8) for ln in fh if ln.startswith("Umask:"))
-    except (OSError, StopIteration, ValueError, IndexError):
-        umask = 0o022
-    return 0o666 & ~umask
-
-
-class OutputError(ValueError):
-    """An output path that cannot take the file (a directory in its place, ...): nothing of
-    the set being written was changed."""
-
-
-def _stage(path: Path, data: bytes) -> str:
-    """Write ``data`` to a temporary sibling of ``path`` (flushed to disk); return its name."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    mode = _new_file_mode(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        os.fchmod(fd, mode)
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return tmp
-
-
-def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
-    """Write ``data`` to ``path`` via a temporary sibling and rename (never half-written)."""
-    atomic_write_files(Path(path).parent, {Path(path).name: data})
-
-
-def atomic_write_files(dest_dir: str | os.PathLike, files: dict[str, bytes | str]) -> None:
-    """Write several files (``{relative name: bytes or text}``) under ``dest_dir`` as one set.
-
-    Every target is checked first (a directory where a file should go is an
-    :class:`OutputError`), every file is staged as a temporary sibling, and only when all are
-    on disk are they renamed in; a failure before that leaves the previous set whole, so a
-    rerun never leaves new and old outputs side by side.
-    """
-    d = Path(dest_dir)
-    targets = {d / name: (data.encode("utf-8") if isinstance(data, str) else data)
-               for name, data in files.items()}
-    for p in targets:
-        if p.is_dir():
-            raise OutputError(f"{p}: is a directory where the output file goes; move or remove "
-                              "it (nothing was written)")
-    staged: list[tuple[str, Path]] = []
-    try:
-        for p, data in targets.items():
-            staged.append((_stage(p, data), p))
-        for tmp, p in staged:
-            os.replace(tmp, p)
-    except BaseException:
-        for tmp, _ in staged:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-        raise
-
-
-def atomic_write_text(path: str | os.PathLike, text: str) -> None:
-    atomic_write_bytes(path, text.encode("utf-8"))
-
-
-def swap_in_dir(staged: str | os.PathLike, dest: str | os.PathLike) -> None:
-    """Put the complete directory ``staged`` at ``dest`` by renames; an existing ``dest`` is
-    moved aside first and removed only once the new one is in place, so a crash never leaves
-    a half-written directory where a good one was."""
-    staged, dest = Path(staged), Path(dest)
-    if dest.exists():
-        old = dest.with_name(f".{dest.name}.old-{os.getpid()}")
-        os.replace(dest, old)
-        os.replace(staged, dest)
-        shutil.rmtree(old, ignore_errors=True)
-    else:
-        os.replace(staged, dest)
-
-
 def save_bundle(bundle: Bundle, path: str | os.PathLike, *, lightmaps_from: str | os.PathLike | None = None) -> Path:
     """Validate, then write ``bundle`` to directory ``path`` atomically.
 
@@ -533,39 +442,6 @@ def save_bundle(bundle: Bundle, path: str | os.PathLike, *, lightmaps_from: str 
         raise
     bundle.path = dest
     return dest
-
-
-def display_set(entry: dict[str, Any], denoised: bool = True) -> tuple[dict[str, str], list[str], bool]:
-    """``(fixtures, times, used_denoised)`` of a basis set to *show* (docs/bundle.md).
-
-    ``entry`` is the manifest's ``lightmaps`` or one of its ``views``. With ``denoised`` and a
-    ``"denoised"`` sub-entry (OpenImageDenoise display copies written by the farm), each
-    fixture and time takes its denoised file where one exists and its raw file otherwise;
-    a night time (``""``) stays ``""``. Display only: the denoised copies are not linear, so
-    every number (sensor readings, energy) comes from the raw bases, never from these.
-    """
-    fixtures = {str(k): str(v) for k, v in (entry.get("fixtures") or {}).items()}
-    times = [str(t) if t else "" for t in (entry.get("times") or [])]
-    dn = entry.get("denoised") if denoised else None
-    if not isinstance(dn, dict):
-        return fixtures, times, False
-    dfx = dn.get("fixtures") if isinstance(dn.get("fixtures"), dict) else {}
-    dts = dn.get("times") if isinstance(dn.get("times"), list) and len(dn["times"]) == len(times) else []
-    used = False
-    for k in fixtures:
-        if dfx.get(k):
-            fixtures[k], used = str(dfx[k]), True
-    for i, t in enumerate(times):
-        if t and dts and dts[i]:
-            times[i], used = str(dts[i]), True
-    return fixtures, times, used
-
-
-def reading_luminance(y) -> np.ndarray:
-    """Readings (..., 3M) -> their luminance-weighted sums (..., M), in reading units
-    (times ``lux_per_unit``: the illuminance each sensor reports, in lux)."""
-    a = np.asarray(y, dtype=float)
-    return a.reshape(*a.shape[:-1], -1, 3) @ np.asarray(LUMINANCE_WEIGHTS)
 
 
 def normalise(C: np.ndarray, D: np.ndarray, lux_per_unit_raw: float = 1.0,

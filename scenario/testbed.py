@@ -14,6 +14,10 @@ from pathlib import Path
 
 import numpy as np
 
+from ..bundle import atomic_write_bytes
+from ..controller.core import energy_weights
+from ..controller.loop import run
+
 
 @dataclass
 class Exp4:
@@ -44,6 +48,11 @@ class Exp4:
                 "initial_u": (0.0, 0.0, 0.0), "daylight": False, "steps": self.frames,
                 "step_seconds": self.step_seconds}
 
+    def run(self, bundle, plant, t0: float = 0.0):
+        """Run this protocol against ``plant`` from time ``t0`` (the twin's closed-loop part,
+        ``sensor_models.twin.ClosedLoop``); returns the controller Trace."""
+        return run_exp4(bundle, plant, self, t0=t0)
+
     def to_json(self) -> dict:
         return {"setpoint": list(self.setpoint), "frames": self.frames, "seconds": self.seconds,
                 "switch_s": self.switch_s, "alpha_Uc": self.alpha_Uc, "alpha_Ub": self.alpha_Ub,
@@ -68,9 +77,6 @@ def run_exp4(bundle, plant, exp: Exp4 | None = None, *, t0: float = 0.0, C_hat=N
     ``step_seconds`` where the bundle has its own clock). ``t0`` shifts the plant's clock,
     e.g. to continue a log.
     """
-    from ..controller.core import energy_weights
-    from ..controller.loop import run
-
     exp = exp or Exp4()
     N = bundle.n_fixtures
     C_hat = np.asarray(bundle.C if C_hat is None else C_hat, float)
@@ -95,8 +101,6 @@ def plot_comparison(traces: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]
     sensor readings (r, g, b colours), middle LED inputs, bottom normalised energy."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
-
-    from ..controller.bundle import atomic_write_bytes
 
     labels = list(traces)
     fig = Figure(figsize=(4.2 * len(labels), 8.5))

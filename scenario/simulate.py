@@ -19,10 +19,11 @@ import os
 
 import numpy as np
 
-from .bundle import Bundle, BundleError, load_bundle
-from .core import Weights, energy_weights
-from .energy import DEFAULT_WINDOW, energy_summary
-from .loop import LinearPlant, Trace, run, weight_schedule
+from ..bundle import Bundle, BundleError, load_bundle
+from ..controller.core import Weights, energy_weights
+from ..controller.energy import DEFAULT_WINDOW, energy_summary
+from ..controller.loop import LinearPlant, Trace, run, weight_schedule
+from ..sensor_models.plant import plant_from_bundle
 
 DEFAULT_SETPOINT = (0.48, 0.50, 0.52)
 DEFAULT_INITIAL = (0.1, 0.1, 0.1)
@@ -120,10 +121,7 @@ def simulate(bundle, *, model=None, setpoint_u=DEFAULT_SETPOINT, y_des=None,
                               f"{pb.n_times} times, the run needs {n_steps}")
         if pb.extra.get("fixture_effects") or pb.extra.get("sensor_effects"):
             # a calibrated bundle (``lightloop calibrate``): its fitted effects (latency,
-            # droop, dimming curves, ...) are part of the plant. Imported lazily: the
-            # effect library builds on this package, not the other way round.
-            from ..sensor_models.calibrate import plant_from_bundle
-
+            # droop, dimming curves, ...) are part of the plant
             plant_obj = plant_from_bundle(pb, daylight=daylight)
         else:
             plant_obj = LinearPlant(pb.C, pb.D if daylight and pb.n_times else None)

@@ -1,0 +1,16 @@
+"""Scenarios: a room bundle, a plant, weights and a schedule wired to the control law.
+
+The floor above both the control law (``controller/``) and the sensor models
+(``sensor_models/``): a run needs the law, and its plant may be a calibrated bundle's
+effects or the synthetic twin, so the wiring sits here and neither of those packages
+imports the other. ``spec`` (scenario TOML files and their outputs), ``simulate`` (one run
+on a bundle), ``testbed`` (the paper's Experiment-4 protocol), ``cli`` (``lightloop
+simulate`` and ``lightloop twin``). Never imports bpy. See docs/controller.md.
+"""
+
+from .simulate import simulate
+from .spec import Scenario, ScenarioError, load_scenario, run_scenario, write_outputs
+from .testbed import Exp4, plot_comparison, run_exp4
+
+__all__ = ["simulate", "Scenario", "ScenarioError", "load_scenario", "run_scenario",
+           "write_outputs", "Exp4", "plot_comparison", "run_exp4"]
