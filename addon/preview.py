@@ -28,7 +28,7 @@ import numpy as np
 
 from ..bundle import display_set
 from ..farm.render import sized_image
-from . import logic, plans
+from . import logic, node_plans as plans
 from .logic import AddonError
 
 BACKUP_PROP = "lightloop_preview_backup"

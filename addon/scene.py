@@ -8,7 +8,7 @@ is time step ``f``. Per matched fixture object (see :func:`logic.match_fixtures`
   so one shared material serves every fixture;
 * Light objects: ``color`` and ``energy`` keyed with ``color * energy = E0 * u``;
 * scene properties ``lightloop_u_<id>`` and ``lightloop_daylight`` keyed for the
-  superposition preview (``plans.py``);
+  superposition preview (``node_plans.py``);
 * the Sun light's rotation/energy and the world's Nishita sky angles keyed from the
   bundle's site and times (``sun.py``); with daylight off the sun and sky are keyed dark.
 

@@ -124,7 +124,7 @@ EXPERIMENTS: tuple[Experiment, ...] = (
 
 BY_KEY: dict[str, Experiment] = {e.key: e for e in EXPERIMENTS}
 
-#: Experiment 4 runs three traces from one controller design (see demo/testbed.py).
+#: Experiment 4 runs three traces from one controller design (see demo/exp4.py).
 EXP4 = {
     "key": "exp4", "room": "smart-space",
     "title": "Exp-4: smart-space testbed, measured vs calibrated vs uncalibrated",

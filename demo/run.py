@@ -123,10 +123,10 @@ class Demo:
         return self._experiments("exp3")
 
     def sec_exp4(self) -> str:
-        from . import testbed
+        from . import exp4
 
         b, src, note = self.bundle(X.EXP4["room"])
-        res = testbed.run_exp4(b, self.runs_dir / "exp4", source=src, note=note, progress=self.say)
+        res = exp4.run_exp4(b, self.runs_dir / "exp4", source=src, note=note, progress=self.say)
         return res
 
     def sec_video(self) -> str:

@@ -2,7 +2,7 @@
 
 Pure, bpy-free modules (importable anywhere): ``roomspec`` (TOML room specs), ``geometry``
 (room meshes and the lightmap UV atlas), ``sun`` (solar position, sky settings),
-``photometry`` (units), ``sensors`` (virtual sensors from images), ``quality`` (presets),
+``photometry`` (units), ``readout`` (virtual sensor readings from images), ``quality`` (presets),
 ``plan`` (tasks and content hashes), ``executors``, ``runner``, ``assemble``.
 The bpy layer: ``render`` (low-level Cycles helpers), ``build`` (room -> .blend) and
 ``worker`` (runs one task); they import bpy lazily, inside worker processes.

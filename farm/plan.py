@@ -41,7 +41,7 @@ from typing import Any
 from .denoise import denoised_path, should_denoise
 from .quality import ANGLE_EDGES_DEG, Quality
 from .roomspec import RoomSpec, has_ground, spec_to_json
-from .sensors import ortho_frame
+from .readout import ortho_frame
 
 CODE_VERSION = "4"
 # what stage 1 puts in room.blend/room.json for daylight (the ground outside the windows,

@@ -574,7 +574,7 @@ def _camera(scene: Any, name: str) -> Any:
 
 
 def ortho_camera(scene: Any, frame: Mapping[str, float], z: float, name: str = "lightloop_ortho") -> Any:
-    """Downward orthographic camera for ``farm.sensors.ortho_frame`` at height ``z``."""
+    """Downward orthographic camera for ``farm.readout.ortho_frame`` at height ``z``."""
     ob = _camera(scene, name)
     cd = ob.data
     cd.type = "ORTHO"

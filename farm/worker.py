@@ -50,7 +50,7 @@ import numpy as np  # noqa: E402
 from ..bundle import atomic_write_bytes, atomic_write_text  # noqa: E402
 from ..bundle.lightmaps import write_exr  # noqa: E402
 from . import denoise as DN  # noqa: E402
-from . import sensors as S  # noqa: E402
+from . import readout as S  # noqa: E402
 
 DONE_SUFFIX = ".done.json"
 

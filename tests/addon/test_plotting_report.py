@@ -127,7 +127,7 @@ def test_addon_logic_needs_only_numpy(tmp_path):
 import sys
 for name in ("scipy", "matplotlib", "colour", "pvlib", "pandas", "OpenImageIO"):
     sys.modules[name] = None          # import of these now raises ImportError
-from lightloop.addon import logic, plotting, sun, plans, presets, bakejob, report
+from lightloop.addon import logic, plotting, sun, node_plans, presets, bakejob, report
 from lightloop.controller.toyroom import make_toy_bundle
 b = make_toy_bundle(2, 2, n_times=6, floor_res=10)
 res = logic.run(b, logic.settings_from_preset("EXP1E"))

@@ -242,7 +242,7 @@ def test_a_users_own_blend_bakes(tmp_path):
 
 def test_d_by_angle_when_the_quality_asks_for_it(tmp_path):
     from lightloop.farm.quality import get_quality
-    from lightloop.farm.sensors import band_mean_cosines
+    from lightloop.farm.readout import band_mean_cosines
 
     q = get_quality("draft").with_(d_by_angle=True, d_fisheye_px=16, d_fisheye_samples=8)
     b = load_bundle(bake("tiny", tmp_path / "t", quality=q, workers=2, progress=False))

@@ -10,7 +10,7 @@ bpy = pytest.importorskip("bpy")
 
 from lightloop.farm import photometry as P  # noqa: E402
 from lightloop.farm import render as R  # noqa: E402
-from lightloop.farm import sensors as S  # noqa: E402
+from lightloop.farm import readout as S  # noqa: E402
 from lightloop.farm import sun as SUN  # noqa: E402
 
 

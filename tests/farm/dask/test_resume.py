@@ -42,7 +42,7 @@ def _test_bake():
     """``test_bake.py`` as a module (its bundle comparison; no package under importlib mode)."""
     import importlib.util
 
-    spec = importlib.util.spec_from_file_location("_farm_dask_test_bake", Path(__file__).with_name("test_bake.py"))
+    spec = importlib.util.spec_from_file_location("_farm_dask_test_bake_module", Path(__file__).with_name("test_bake.py"))
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     return mod

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from lightloop.addon import logic, plans
+from lightloop.addon import logic, node_plans as plans
 
 
 def _case(rng, n, R):

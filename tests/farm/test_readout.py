@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from lightloop.farm import sensors as S
+from lightloop.farm import readout as S
 from lightloop.farm.quality import ANGLE_EDGES_DEG
 
 
