@@ -4,7 +4,8 @@ A bundle is a directory holding
 
 * ``manifest.json`` -- room, fixtures, sensors, adjacency, daylight times, site, units;
 * ``transport.npz`` -- ``C`` (3M, 3N), ``D`` (T, 3M) and optionally the angle-resolved
-  ``C_by_angle`` (B, 3M, 3N), ``D_by_angle`` (B, T, 3M), ``angle_edges_deg`` (B+1,);
+  ``C_by_angle`` (B, 3M, 3N), ``D_by_angle`` (B, T, 3M), ``angle_edges_deg`` (B+1,) and the
+  exact cosine readings ``C_cos`` (3M, 3N), ``D_cos`` (T, 3M);
 * ``lightmaps/`` (optional) -- EXR basis images written by the farm.
 
 The exact format is specified in ``docs/bundle.md``. :func:`load_bundle` validates
@@ -45,6 +46,23 @@ class BundleError(UserError, ValueError):
     """A bundle (or part of one) is malformed. The message names file, field and fix."""
 
 
+#: what a sensor's rows of C and D hold, by its manifest ``model`` (docs/bundle.md)
+SENSOR_MODELS = {
+    "plane": "illuminance on the sensor's own plane at its own position (an ideal cosine "
+             "receiver facing `direction`; equal to its C_cos/D_cos rows)",
+    "floor_disc": "pi x the mean radiance of what a downward orthographic camera sees within "
+                  "disc_radius of the point below the sensor (the reference paper's reading; "
+                  "independent of the sensor's height and direction)",
+}
+#: labels written before the models existed: every such row is a floor-disc reading
+LEGACY_SENSOR_MODELS = {"ideal-disc": "floor_disc", "cosine": "floor_disc", "fisheye": "floor_disc"}
+
+
+def sensor_row_model(label: str) -> str:
+    """The model (a key of :data:`SENSOR_MODELS`) behind a manifest sensor ``model``."""
+    return LEGACY_SENSOR_MODELS.get(label, label)
+
+
 @dataclass
 class Fixture:
     id: str
@@ -65,7 +83,7 @@ class Sensor:
     id: str
     position: tuple[float, float, float]
     direction: tuple[float, float, float]
-    model: str = "ideal-disc"
+    model: str = "floor_disc"
     extra: dict[str, Any] = field(default_factory=dict)
 
     def to_json(self) -> dict[str, Any]:
@@ -95,6 +113,8 @@ class Bundle:
     C_by_angle: np.ndarray | None = None
     D_by_angle: np.ndarray | None = None
     angle_edges_deg: np.ndarray | None = None
+    C_cos: np.ndarray | None = None  # (3M, 3N) exact cosine (plane-illuminance) readings
+    D_cos: np.ndarray | None = None  # (T, 3M) the same for daylight; only with C_cos
     extra: dict[str, Any] = field(default_factory=dict)  # other manifest keys, kept verbatim
     path: Path | None = None
 
@@ -179,6 +199,9 @@ class Bundle:
             a["angle_edges_deg"] = np.asarray(self.angle_edges_deg, dtype=np.float64)
             if self.D_by_angle is not None:
                 a["D_by_angle"] = np.asarray(self.D_by_angle, dtype=np.float64)
+        for k in ("C_cos", "D_cos"):
+            if getattr(self, k) is not None:
+                a[k] = np.asarray(getattr(self, k), dtype=np.float64)
         return a
 
     def validate(self, where: str = "bundle") -> "Bundle":
@@ -260,8 +283,10 @@ def _validate(man: dict[str, Any], arr: dict[str, np.ndarray], where: str) -> No
         d = _vec(mf, f"sensors[{i}].direction", s.get("direction"), 3)
         if math.hypot(*d) == 0:
             raise _err(mf, f"sensors[{i}].direction", "direction must be non-zero")
-        if not isinstance(s.get("model", ""), str):
-            raise _err(mf, f"sensors[{i}].model", "expected a string")
+        model = s.get("model", "floor_disc")
+        if not isinstance(model, str) or sensor_row_model(model) not in SENSOR_MODELS:
+            raise _err(mf, f"sensors[{i}].model", f"unknown sensor model {model!r}; use one of "
+                       f"{sorted(SENSOR_MODELS)} (docs/bundle.md: what each row holds)")
     fset = set(fids)
     seen = set()
     for i, pair in enumerate(man["adjacency"]):
@@ -342,6 +367,12 @@ def _validate(man: dict[str, Any], arr: dict[str, np.ndarray], where: str) -> No
                        f"got {arr['D_by_angle'].shape}")
     elif "D_by_angle" in arr or "angle_edges_deg" in arr:
         raise _err(tf, "C_by_angle", "D_by_angle/angle_edges_deg given without C_by_angle")
+    for name, shp in (("C_cos", (3 * M, 3 * N)), ("D_cos", (T, 3 * M))):
+        if name in arr and arr[name].shape != shp:
+            raise _err(tf, name, f"shape {arr[name].shape} does not match the manifest "
+                       f"({M} sensors, {N} fixtures, {T} times): expected {shp}")
+    if "D_cos" in arr and "C_cos" not in arr:
+        raise _err(tf, "C_cos", "D_cos given without C_cos")
     for name, a in arr.items():
         if not np.all(np.isfinite(a)):
             bad = np.argwhere(~np.isfinite(a))[0].tolist()
@@ -401,7 +432,7 @@ def load_bundle(path: str | os.PathLike) -> Bundle:
                 for f in man["fixtures"]]
     sensors = [Sensor(id=str(s["id"]), position=tuple(map(float, s["position"])),
                       direction=tuple(map(float, s["direction"])),
-                      model=str(s.get("model", "ideal-disc")),
+                      model=str(s.get("model", "floor_disc")),
                       extra={k: v for k, v in s.items()
                              if k not in ("id", "position", "direction", "model")})
                for s in man["sensors"]]
@@ -413,7 +444,7 @@ def load_bundle(path: str | os.PathLike) -> Bundle:
         times=[str(t) for t in man["times"]], C=arr["C"], D=arr["D"],
         lux_per_unit=float(man["units"]["lux_per_unit"]), site=man.get("site"),
         C_by_angle=arr.get("C_by_angle"), D_by_angle=arr.get("D_by_angle"),
-        angle_edges_deg=arr.get("angle_edges_deg"),
+        angle_edges_deg=arr.get("angle_edges_deg"), C_cos=arr.get("C_cos"), D_cos=arr.get("D_cos"),
         extra={k: v for k, v in man.items() if k not in known}, path=p,
     )
 
@@ -449,8 +480,8 @@ def normalise(C: np.ndarray, D: np.ndarray, lux_per_unit_raw: float = 1.0,
     """Scale raw transport so that max(C) == 1.
 
     ``lux_per_unit_raw`` converts the raw arrays to lux; the returned ``lux_per_unit``
-    converts the normalised ones. Extra angle arrays (``C_by_angle``, ``D_by_angle``)
-    are scaled by the same factor.
+    converts the normalised ones. Extra arrays in the same unit (``C_by_angle``,
+    ``D_by_angle``, ``C_cos``, ``D_cos``) are scaled by the same factor.
     """
     s = float(np.max(C))
     if not s > 0:

@@ -1,8 +1,9 @@
 """Task outputs -> a bundle directory (pure NumPy; no bpy).
 
-Raw task outputs share one unit, W/m^2 (``farm/photometry.py``): ``C`` rows are ideal
-sensors (``pi`` x mean disc radiance), ``C_by_angle`` bands are ``sum L domega``, ``D``
-rows are daylight readings (zero at night). :func:`assemble` normalises them together
+Raw task outputs share one unit, W/m^2 (``farm/photometry.py``): ``C`` and ``D`` rows are
+each sensor's model reading (``plane``: the illuminance on its plane; ``floor_disc``: ``pi``
+x the mean disc radiance; D is zero at night), ``C_cos``/``D_cos`` every sensor's cosine
+(plane-illuminance) reading, ``C_by_angle`` bands ``sum L domega``. :func:`assemble` normalises them together
 (``bundle.format.normalise``: max C = 1) so ``lux_per_unit = 683 * max(C_raw)``,
 writes ``manifest.json`` + ``transport.npz`` with ``bundle.format.save_bundle``, and
 adds the lightmaps, camera views and ``room.blend`` (hard links where possible), then
@@ -23,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from ..bundle import Bundle, Fixture, Sensor, UserError, normalise, save_bundle, swap_in_dir
+from ..bundle.format import SENSOR_MODELS
 from .denoise import METHOD as DENOISE_METHOD, denoise_kinds, denoised_rel
 from .photometry import BAKE_TO_LUX, RAW_TO_LUX
 from .plan import CODE_VERSION, _safe
@@ -49,13 +51,15 @@ def assemble(spec: RoomSpec, room: dict[str, Any], tasks: list[dict[str, Any]], 
     times = spec.iso_times()
     T = len(times)
 
-    C = _load_npz(by_id["sensor.fixtures"]["outputs"][0])["C"]
-    if C.shape != (3 * M, 3 * N):
-        raise AssembleError(f"sensors/C.npz has shape {C.shape}, expected {(3 * M, 3 * N)}; "
-                            "delete the farm cache and re-bake")
+    zc = _load_npz(by_id["sensor.fixtures"]["outputs"][0])
+    C, C_cos = zc["C"], zc["C_cos"]
+    if C.shape != (3 * M, 3 * N) or C_cos.shape != C.shape:
+        raise AssembleError(f"sensors/C.npz has shapes {C.shape}, {C_cos.shape}, expected "
+                            f"{(3 * M, 3 * N)}; delete the farm cache and re-bake")
     edges = np.asarray(ANGLE_EDGES_DEG, float)
     B = len(edges) - 1
     D = np.zeros((T, 3 * M))
+    D_cos = np.zeros((T, 3 * M))
     Db = np.zeros((B, T, 3 * M)) if q.d_by_angle else None
     lm_times: list[str] = []
     day = 0
@@ -66,6 +70,7 @@ def assemble(spec: RoomSpec, room: dict[str, Any], tasks: list[dict[str, Any]], 
             continue
         z = _load_npz(t["outputs"][0])
         D[i] = z["d"]
+        D_cos[i] = z["d_cos"]
         if Db is not None:
             Db[:, i, :] = z["d_by_angle"]
         lm_times.append(f"lightmaps/time_{i:03d}.exr")
@@ -79,7 +84,8 @@ def assemble(spec: RoomSpec, room: dict[str, Any], tasks: list[dict[str, Any]], 
         for j, sid in enumerate(t["sensor_ids"]):
             m = row[sid]
             Cb[:, 3 * m:3 * m + 3, :] = a[:, 3 * j:3 * j + 3, :]
-    Cn, Dn, lux_per_unit, ang = normalise(C, D, RAW_TO_LUX, C_by_angle=Cb, D_by_angle=Db)
+    Cn, Dn, lux_per_unit, ang = normalise(C, D, RAW_TO_LUX, C_by_angle=Cb, D_by_angle=Db,
+                                          C_cos=C_cos, D_cos=D_cos)
 
     fx = []
     for f in fixtures:
@@ -101,7 +107,7 @@ def assemble(spec: RoomSpec, room: dict[str, Any], tasks: list[dict[str, Any]], 
         if s.get("fixture"):
             extra["fixture"] = s["fixture"]
         ss.append(Sensor(id=s["id"], position=tuple(s["position"]), direction=tuple(s["direction"]),
-                         model=s.get("model", "ideal-disc"), extra=extra))
+                         model=s.get("model", "plane"), extra=extra))
     if spec.fixtures:
         adjacency = [tuple(p) for p in spec.adjacency]
     else:
@@ -140,12 +146,14 @@ def assemble(spec: RoomSpec, room: dict[str, Any], tasks: list[dict[str, Any]], 
             "night_basis": "zero (sun below the horizon)",
             "D_by_angle": "computed" if Db is not None else f"not computed at quality {q.name}",
             "denoised": sorted(dn),
+            "sensor_models": {m: SENSOR_MODELS[m] for m in sorted({s.model for s in ss})},
             "daylight": _daylight_summary(spec, tasks, T),
             "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
             "source": spec.source}
     bundle = Bundle(room=spec.name, fixtures=fx, sensors=ss, adjacency=adjacency, times=times,
                     C=Cn, D=Dn, lux_per_unit=lux_per_unit, site=site,
                     C_by_angle=ang["C_by_angle"], D_by_angle=ang.get("D_by_angle"), angle_edges_deg=edges,
+                    C_cos=ang["C_cos"], D_cos=ang["D_cos"],
                     extra={"blend": "room.blend", "lightmaps": lightmaps, "views": views, "farm": farm})
 
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -199,6 +207,7 @@ def _daylight_summary(spec: RoomSpec, tasks: list[dict[str, Any]], T: int) -> di
     ground = next((t["params"]["sun"].get("ground_reflectance") for t in tasks
                    if t["kind"] == "daylight"), None)
     return {"beam_efficacy": "perez-1990" if fixed is None else f"fixed {fixed} lm/W",
+            "solar_position": solar_positions(spec),
             "sky": "Nishita x sky_strength: horizontal illuminance = Perez K_d x Solis DHI",
             "precipitable_water_cm": getattr(dl, "precipitable_water_cm", None),
             "ground_reflectance": ground,
@@ -207,6 +216,19 @@ def _daylight_summary(spec: RoomSpec, tasks: list[dict[str, Any]], T: int) -> di
                          "screen_openness": w.openness,
                          "screen_reflectance": w.screen_reflectance} for w in spec.windows],
             "per_time": per}
+
+
+def solar_positions(spec: RoomSpec) -> list[dict[str, float]]:
+    """The sun's position at every manifest time (night included): compass azimuth
+    (clockwise from true north), apparent elevation (NREL SPA via pvlib, as the daylight
+    tasks use) and the azimuth in the room frame (clockwise from +y), in degrees."""
+    from .sun import solar_position
+
+    site = spec.site
+    az, el, _ = solar_position(spec.times(), site.latitude, site.longitude, site.altitude_m)
+    return [{"azimuth_deg": round(float(a), 6), "elevation_deg": round(float(e), 6),
+             "room_azimuth_deg": round((float(a) - site.north_deg) % 360.0, 6)}
+            for a, e in zip(az, el)]
 
 
 def _link(src: Path, dst: Path) -> None:

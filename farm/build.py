@@ -36,7 +36,7 @@ from pathlib import Path
 from typing import Any
 
 from . import render as R
-from .geometry import room_parts, window_frame
+from .geometry import material_rgb, room_parts, window_frame
 from .photometry import lumens_to_watts
 from .roomspec import RoomSpec, has_ground, spec_to_json
 
@@ -57,15 +57,7 @@ def build_room(spec: RoomSpec, blend_path: str | os.PathLike, *, lightmap_px: in
 
     def mat_for(name: str) -> Any:
         if name not in mats:
-            if name in spec.surfaces:
-                rgb = spec.surfaces[name]
-            elif name.startswith("mat_"):
-                rgb = next(f.reflectance for f in spec.furniture if f"mat_{f.name}" == name)
-            elif name.startswith("housing_"):
-                rgb = next(f.housing for f in spec.fixtures if f"housing_{f.id}" == name)
-            else:  # pragma: no cover
-                raise KeyError(name)
-            mats[name] = R.diffuse_material(name, rgb)
+            mats[name] = R.diffuse_material(name, material_rgb(spec, name))
         return mats[name]
 
     parts = room_parts(spec, lightmap_px, gutter)
@@ -268,7 +260,7 @@ def describe_scene(scene: Any, name: str) -> dict[str, Any]:
             direction = (m.to_3x3() @ Vector((0, 0, 1))).normalized()
             sensors.append({"id": str(ob.get("lightloop_sensor", ob.name)), "object": ob.name,
                             "position": list(m.translation), "direction": list(direction),
-                            "model": str(ob.get("lightloop_model", "ideal-disc")),
+                            "model": sensor_model(ob, "lightloop_model"),
                             "fov_deg": float(ob.get("lightloop_fov_deg", 180.0)),
                             "disc_radius": float(ob.get("lightloop_disc_radius", 0.15)),
                             "fixture": ob.get("lightloop_fixture")})
@@ -289,6 +281,20 @@ def describe_scene(scene: Any, name: str) -> dict[str, Any]:
             "views": views, "bounds": [lo, hi], "glazing": glazing,
             "sun": "lightloop_sun" if scene.objects.get("lightloop_sun") else None,
             "has_windows": bool(glazing)}
+
+
+def sensor_model(ob: Any, key: str) -> str:
+    """A sensor object's model (``roomspec.SENSOR_MODELS``; the older labels are aliases):
+    its ``key`` custom property, ``"plane"`` when it has none."""
+    from .roomspec import SENSOR_MODEL_ALIASES, SENSOR_MODELS
+
+    raw = str(ob.get(key, "plane"))
+    model = SENSOR_MODEL_ALIASES.get(raw, raw)
+    if model not in SENSOR_MODELS:
+        raise RuntimeError(f"sensor {ob.name!r}: custom property {key!r} = {raw!r} is not a sensor "
+                           f"model; use one of {', '.join(SENSOR_MODELS)} (docs/rooms.md, "
+                           "\"Sensor models\")")
+    return model
 
 
 def scan_user_blend(src: str | os.PathLike, dst: str | os.PathLike, *, lightmap_px: int,

@@ -229,6 +229,20 @@ def fixture_body(fx: FixtureSpec, ceiling_z: float) -> Part:
     return p
 
 
+def material_rgb(spec: RoomSpec, name: str) -> tuple[float, float, float]:
+    """The diffuse reflectance of a material name used by :func:`room_parts`: a surface
+    (``floor``, ``ceiling``, ``wall+x``, ...), ``mat_<furniture name>`` or
+    ``housing_<fixture id>`` (the luminaire body, whose face behind a panel's emitter is
+    its diffuser: docs/rooms.md, "Luminaires")."""
+    if name in spec.surfaces:
+        return tuple(spec.surfaces[name])  # type: ignore[return-value]
+    if name.startswith("mat_"):
+        return next(tuple(f.reflectance) for f in spec.furniture if f"mat_{f.name}" == name)
+    if name.startswith("housing_"):
+        return next(tuple(f.housing) for f in spec.fixtures if f"housing_{f.id}" == name)
+    raise KeyError(name)
+
+
 # ---------------------------------------------------------------------------------------
 # the atlas
 # ---------------------------------------------------------------------------------------

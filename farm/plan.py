@@ -43,10 +43,11 @@ from .quality import ANGLE_EDGES_DEG, Quality
 from .roomspec import RoomSpec, has_ground, spec_to_json
 from .readout import ortho_frame
 
-CODE_VERSION = "4"
+CODE_VERSION = "5"  # 5: transparent lamps in every basis, sensor models, per-sensor renders
 # what stage 1 puts in room.blend/room.json for daylight (the ground outside the windows,
 # the Nishita table); part of the stage-1 key so an older room.json is rebuilt. Fixture
-# tasks do not depend on it: their light never passes the glazing (0 transparent bounces)
+# tasks do not depend on it: they leave the ground out (worker._set_state), so fixture
+# light that leaves through a window is lost, as it was when the panes stopped it
 DAYLIGHT_SCENE_VERSION = "ground-1+nishita-table-1"
 
 
@@ -94,12 +95,11 @@ def _q(q: Quality, *names: str) -> dict[str, Any]:
     return {n: d[n] for n in names}
 
 
-_PATHS = ("max_bounces", "diffuse_bounces")
+_PATHS = ("max_bounces", "diffuse_bounces", "transparent_bounces")
 _BAKE = ("lightmap_px", "bake_samples", "bake_adaptive_threshold", "margin_px", "gutter_px") + _PATHS
-_SENSOR = ("ortho_pixel_m", "sensor_samples") + _PATHS
+_SENSOR = ("ortho_pixel_m", "sensor_samples", "probe_samples") + _PATHS
 _FISH = ("fisheye_px", "fisheye_samples") + _PATHS
 _VIEW = ("view_scale", "view_samples", "view_adaptive_threshold") + _PATHS
-_DAY = ("daylight_transparent_bounces",)
 
 
 def _dn(q: Quality, *kinds: str) -> dict[str, Any]:
@@ -190,10 +190,13 @@ def sun_for_times(spec: RoomSpec, room: dict[str, Any] | None = None) -> list[di
 
 
 def ortho_setup(room: dict[str, Any], q: Quality) -> tuple[dict[str, Any], float]:
-    """Ideal-sensor camera framing over the room's floor plan, and its height."""
+    """The floor-disc sensors' pixel grid over the room's floor plan (each renders only its
+    disc's window of it), and the camera height: below every fixture and every
+    floor-disc sensor."""
     lo, hi = room["bounds"]
     frame = ortho_frame(hi[0] - lo[0], hi[1] - lo[1], q.ortho_pixel_m, (lo[0], lo[1]))
-    zs = [f["position"][2] for f in room["fixtures"]] + [s["position"][2] for s in room["sensors"]]
+    zs = [f["position"][2] for f in room["fixtures"]] + [
+        s["position"][2] for s in room["sensors"] if s.get("model", "plane") == "floor_disc"]
     z_cam = min(zs + [hi[2]]) - 0.01
     return frame, z_cam
 
@@ -220,11 +223,12 @@ def stage2(spec: RoomSpec, room: dict[str, Any], q: Quality, cache: Path) -> lis
     slim = {"fixtures": [{"id": f["id"], "object": f["object"]} for f in fixtures],
             "atlas_objects": room["atlas_objects"], "sun": room.get("sun")}
     E_all = [emission_key(spec, f["id"]) for f in fixtures]
-    S_all = [{k: s[k] for k in ("id", "position", "direction", "disc_radius")} for s in sensors]
+    sensor_p = [{"id": s["id"], "position": s["position"], "direction": s["direction"],
+                 "model": s.get("model", "plane"), "disc_radius": s.get("disc_radius", 0.15)}
+                for s in sensors]
+    S_all = sensor_p
     suns = sun_for_times(spec, room)
     frame, z_cam = ortho_setup(room, q)
-    sensor_p = [{"id": s["id"], "position": s["position"], "direction": s["direction"],
-                 "disc_radius": s.get("disc_radius", 0.15)} for s in sensors]
     tasks: list[dict[str, Any]] = []
     common = {"room_name": spec.name}
 
@@ -261,8 +265,8 @@ def stage2(spec: RoomSpec, room: dict[str, Any], q: Quality, cache: Path) -> lis
                            {"room": slim, "view": vp}, q, **common))
     # one task per daylight time: its lightmap, ideal-sensor row, views (and D_by_angle),
     # so the sky is set up once per time instead of once per basis image
-    dq = _q(q, *_BAKE, *_VIEW, *_DAY, "ortho_pixel_m", "daylight_sensor_samples", "sensor_adaptive_threshold",
-            "d_by_angle", "d_fisheye_px", "d_fisheye_samples")
+    dq = _q(q, *_BAKE, *_VIEW, "ortho_pixel_m", "daylight_sensor_samples", "daylight_probe_samples",
+            "sensor_adaptive_threshold", "d_by_angle", "d_fisheye_px", "d_fisheye_samples")
     for i, sun in enumerate(suns):
         if sun is None:
             continue

@@ -23,13 +23,17 @@ class Quality:
     lightmap_px: int
     bake_samples: int
     bake_adaptive_threshold: float
-    # ideal-sensor renders (orthographic, BOX pixel filter, no denoising: unbiased means);
-    # C is ONE render for all fixtures (so it can afford many samples; light-group renders
-    # never use adaptive sampling), D one per time (adaptive threshold applies to D only)
+    # sensor readings (farm/sensor_render.py; BOX pixel filter, no denoising: unbiased means):
+    # per sensor one render of its floor-disc window (pixel ortho_pixel_m, sensor_samples per
+    # pixel) and one 1-pixel render of its cosine probe (probe_samples), each with every
+    # fixture's light group (light-group renders never use adaptive sampling); daylight:
+    # the same per time at daylight_sensor_samples / daylight_probe_samples, adaptive
     ortho_pixel_m: float
     sensor_samples: int
     sensor_adaptive_threshold: float
     daylight_sensor_samples: int
+    probe_samples: int
+    daylight_probe_samples: int
     # angle-resolved sensor renders (equidistant 180 deg fisheye)
     fisheye_px: int
     fisheye_samples: int
@@ -46,7 +50,10 @@ class Quality:
     # on conference-60 draft tasks, 5 costs the same time within the +-5 % noise)
     max_bounces: int
     diffuse_bounces: int
-    daylight_transparent_bounces: int = 4  # glazing panes are Transparent BSDFs
+    # every basis: glazing panes are Transparent BSDFs, and paths pass through area lights
+    # to the luminaire bodies behind them (the panel model, docs/farm.md "Luminaires"); a
+    # path that runs out ends at the next lamp or pane as if it were black
+    transparent_bounces: int = 8
     adaptive_min_samples: int = 0
     margin_px: int = 2
     gutter_px: int = 2
@@ -66,21 +73,21 @@ class Quality:
 PRESETS: dict[str, Quality] = {
     "draft": Quality("draft", lightmap_px=128, bake_samples=16, bake_adaptive_threshold=0.1,
                      ortho_pixel_m=0.05, sensor_samples=256, sensor_adaptive_threshold=0.02,
-                     daylight_sensor_samples=32,
+                     daylight_sensor_samples=32, probe_samples=4096, daylight_probe_samples=512,
                      fisheye_px=32, fisheye_samples=32,
                      d_by_angle=False, d_fisheye_px=24, d_fisheye_samples=16,
                      view_scale=0.2, view_samples=12, view_adaptive_threshold=0.1,
                      max_bounces=6, diffuse_bounces=5),
     "preview": Quality("preview", lightmap_px=256, bake_samples=64, bake_adaptive_threshold=0.05,
                        ortho_pixel_m=0.05, sensor_samples=1024, sensor_adaptive_threshold=0.01,
-                       daylight_sensor_samples=128,
+                       daylight_sensor_samples=128, probe_samples=16384, daylight_probe_samples=2048,
                        fisheye_px=64, fisheye_samples=128,
                        d_by_angle=True, d_fisheye_px=24, d_fisheye_samples=16,
                        view_scale=0.5, view_samples=24, view_adaptive_threshold=0.05,
                        max_bounces=8, diffuse_bounces=6),
     "final": Quality("final", lightmap_px=1024, bake_samples=256, bake_adaptive_threshold=0.02,
                      ortho_pixel_m=0.025, sensor_samples=4096, sensor_adaptive_threshold=0.005,
-                     daylight_sensor_samples=512,
+                     daylight_sensor_samples=512, probe_samples=65536, daylight_probe_samples=8192,
                      fisheye_px=128, fisheye_samples=512,
                      d_by_angle=True, d_fisheye_px=64, d_fisheye_samples=128,
                      view_scale=1.0, view_samples=256, view_adaptive_threshold=0.01,

@@ -1,9 +1,11 @@
 """Virtual sensors from rendered images (pure NumPy; no bpy).
 
-Ideal sensor (the paper's Experiments 1-3): one downward orthographic camera over the whole
-room; sensor ``m`` reads the mean RGB radiance ``L`` of the pixels whose centres lie within
-``disc_radius`` of the point below it, and its raw reading is ``pi * mean(L)`` (W/m^2;
-see ``farm/photometry.py``).
+Floor-disc sensor (``floor_disc``, the paper's Experiments 1-3): a downward orthographic
+camera over the room's floor plan; sensor ``m`` reads the mean RGB radiance ``L`` of the
+pixels whose centres lie within ``disc_radius`` of the point below it, and its raw reading
+is ``pi * mean(L)`` (W/m^2; see ``farm/photometry.py``). Only each disc's window of that
+pixel grid is rendered (:func:`disc_window`). The ``plane`` model's reading comes from a
+probe render instead (``farm/render.py: probe_camera``), which needs no image geometry.
 
 Angle-resolved sensor: one equidistant 180 deg fisheye render per sensor, looking along the
 sensor's direction. A pixel at distance ``r`` from the image centre (``R`` = half the image
@@ -68,6 +70,24 @@ def disc_masks(frame: dict, centres_xy: np.ndarray, radius: np.ndarray | float) 
     return masks
 
 
+def disc_window(frame: dict, centre_xy, radius: float) -> tuple[dict[str, float | int], np.ndarray]:
+    """The part of ``frame``'s pixel grid that one sensor's disc reads: the smallest
+    rectangle of whole pixels holding its :func:`disc_masks` pixels, as a frame of its own
+    (same pixel size and pixel centres, for ``render.ortho_camera``), and the disc's mask
+    over it (res_y, res_x). Rendering only these windows reads every sensor exactly as one
+    render of the whole ``frame`` would, at a fraction of the pixels."""
+    mask = disc_masks(frame, np.asarray(centre_xy, float).reshape(1, 2), radius)[0]
+    rows, cols = np.nonzero(mask)
+    j0, j1, i0, i1 = int(rows.min()), int(rows.max()) + 1, int(cols.min()), int(cols.max()) + 1
+    p = float(frame["pixel_m"])
+    rx, ry = i1 - i0, j1 - j0
+    x0 = float(frame["x0"]) + i0 * p
+    y0 = float(frame["y0"]) + (int(frame["res_y"]) - j1) * p  # row 0 is the top (largest y)
+    win = {"res_x": rx, "res_y": ry, "ortho_scale": max(rx, ry) * p, "cx": x0 + rx * p / 2,
+           "cy": y0 + ry * p / 2, "pixel_m": p, "x0": x0, "y0": y0}
+    return win, mask[j0:j1, i0:i1]
+
+
 def disc_means(image: np.ndarray, masks: np.ndarray) -> np.ndarray:
     """Mean of ``image`` (H, W, C) over each mask -> (M, C)."""
     w = masks.reshape(len(masks), -1).astype(float)
@@ -78,6 +98,34 @@ def disc_means(image: np.ndarray, masks: np.ndarray) -> np.ndarray:
 # ---------------------------------------------------------------------------------------
 # equidistant fisheye
 # ---------------------------------------------------------------------------------------
+def _subpixel_grid(px: int, supersample: int) -> tuple[np.ndarray, np.ndarray]:
+    """Sub-pixel samples of a ``px x px`` equidistant 180 deg fisheye, as arrays of shape
+    (px*s, px*s): the off-axis angle ``theta`` (rad) and the solid angle per unit pixel
+    area ``domega = (sin theta / theta) (pi / (2 R))^2 / s^2`` (0 outside the image
+    circle). Sum a (px*s, px*s) array over each pixel's s x s block with :func:`_per_pixel`."""
+    R = px / 2.0
+    s = supersample
+    sub = (np.arange(s) + 0.5) / s
+    g = (np.arange(px)[:, None] + sub[None, :]).ravel() - R  # sub-pixel coords from centre
+    GX, GY = np.meshgrid(g, g)
+    r = np.hypot(GX, GY)
+    th = (math.pi / 2) * r / R
+    with np.errstate(invalid="ignore", divide="ignore"):
+        jac = np.where(th > 0, np.sin(th) / np.where(th > 0, th, 1.0), 1.0) * (math.pi / (2 * R)) ** 2
+    return th, np.where(r <= R, jac, 0.0) / (s * s)
+
+
+def _per_pixel(a: np.ndarray, px: int, supersample: int) -> np.ndarray:
+    """Sum a sub-pixel array from :func:`_subpixel_grid` over each pixel -> (px, px)."""
+    return a.reshape(px, supersample, px, supersample).sum(axis=(1, 3))
+
+
+def fisheye_coverage(px: int, supersample: int = 8) -> np.ndarray:
+    """Fraction of each pixel's area inside the image circle (for tests and checks)."""
+    _, domega = _subpixel_grid(px, supersample)
+    return _per_pixel((domega > 0).astype(float), px, supersample) / supersample ** 2
+
+
 def fisheye_geometry(px: int, supersample: int = 8) -> tuple[np.ndarray, np.ndarray]:
     """(theta_deg, weight) per pixel of a ``px x px`` equidistant 180 deg fisheye.
 
@@ -89,17 +137,9 @@ def fisheye_geometry(px: int, supersample: int = 8) -> tuple[np.ndarray, np.ndar
     ``sum(value * weight) = sum(L * domega)``. Integrated with ``supersample^2`` points.
     """
     R = px / 2.0
-    s = supersample
-    sub = (np.arange(s) + 0.5) / s
-    g = (np.arange(px)[:, None] + sub[None, :]).ravel() - R  # sub-pixel coords from centre
-    GX, GY = np.meshgrid(g, g)
-    r = np.hypot(GX, GY)
-    th = (math.pi / 2) * r / R
-    inside = r <= R
-    with np.errstate(invalid="ignore", divide="ignore"):
-        jac = np.where(th > 0, np.sin(th) / np.where(th > 0, th, 1.0), 1.0) * (math.pi / (2 * R)) ** 2
-    domega = np.where(inside, jac, 0.0).reshape(px, s, px, s).sum(axis=(1, 3)) / (s * s)
-    coverage = inside.reshape(px, s, px, s).mean(axis=(1, 3))
+    _, jac = _subpixel_grid(px, supersample)
+    domega = _per_pixel(jac, px, supersample)
+    coverage = fisheye_coverage(px, supersample)
     weight = np.where(coverage > 0, domega / np.where(coverage > 0, coverage, 1.0), 0.0)
     c = np.arange(px) + 0.5 - R
     CX, CY = np.meshgrid(c, c)
@@ -107,15 +147,6 @@ def fisheye_geometry(px: int, supersample: int = 8) -> tuple[np.ndarray, np.ndar
     theta = np.where(rc <= R, 90.0 * rc / R, np.nan)
     theta[(coverage > 0) & np.isnan(theta)] = 90.0 - 1e-6
     return theta, weight
-
-
-def fisheye_coverage(px: int, supersample: int = 8) -> np.ndarray:
-    """Fraction of each pixel's area inside the image circle (for tests and checks)."""
-    R = px / 2.0
-    sub = (np.arange(supersample) + 0.5) / supersample
-    g = (np.arange(px)[:, None] + sub[None, :]).ravel() - R
-    GX, GY = np.meshgrid(g, g)
-    return (np.hypot(GX, GY) <= R).reshape(px, supersample, px, supersample).mean(axis=(1, 3))
 
 
 def fisheye_weights(px: int, edges_deg, supersample: int = 8) -> tuple[np.ndarray, np.ndarray]:
@@ -127,27 +158,17 @@ def fisheye_weights(px: int, edges_deg, supersample: int = 8) -> tuple[np.ndarra
     ``sum L domega`` per band and ``sum L cos(theta) domega``, for BOX-filtered pixels
     whose value is the mean radiance over their area (black outside the circle).
     """
-    R = px / 2.0
     s = supersample
     e = np.radians(np.asarray(edges_deg, float))
     B = len(e) - 1
-    sub = (np.arange(s) + 0.5) / s
-    g = (np.arange(px)[:, None] + sub[None, :]).ravel() - R
-    GX, GY = np.meshgrid(g, g)
-    r = np.hypot(GX, GY)
-    th = (math.pi / 2) * r / R
-    inside = r <= R
-    with np.errstate(invalid="ignore", divide="ignore"):
-        jac = np.where(th > 0, np.sin(th) / np.where(th > 0, th, 1.0), 1.0) * (math.pi / (2 * R)) ** 2
-    jac = np.where(inside, jac, 0.0) / (s * s)
-    cov = inside.reshape(px, s, px, s).mean(axis=(1, 3)).ravel()
+    th, jac = _subpixel_grid(px, s)
+    cov = fisheye_coverage(px, s).ravel()
     inv = np.where(cov > 0, 1.0 / np.where(cov > 0, cov, 1.0), 0.0)
     band = np.clip(np.searchsorted(e, th, side="right") - 1, 0, B - 1)
     band_w = np.zeros((B, px * px))
     for b in range(B):
-        wb = np.where(band == b, jac, 0.0).reshape(px, s, px, s).sum(axis=(1, 3)).ravel()
-        band_w[b] = wb * inv
-    cos_w = (jac * np.cos(th)).reshape(px, s, px, s).sum(axis=(1, 3)).ravel() * inv
+        band_w[b] = _per_pixel(np.where(band == b, jac, 0.0), px, s).ravel() * inv
+    cos_w = _per_pixel(jac * np.cos(th), px, s).ravel() * inv
     return band_w, cos_w
 
 
@@ -190,3 +211,64 @@ def band_mean_cosines(edges_deg, theta_deg: np.ndarray | None = None,
     w = band_weights(theta_deg, domega, edges_deg)
     cw = np.cos(np.radians(np.nan_to_num(theta_deg, nan=90.0))).ravel()
     return (w @ cw) / np.maximum(w.sum(1), 1e-300)
+
+
+# ---------------------------------------------------------------------------------------
+# the same readings from a lightmap (a check of one basis against another)
+# ---------------------------------------------------------------------------------------
+def atlas_texels(poly, uv, px: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(rows, cols, world points (K, 3)) of the ``px`` atlas texels whose centres lie in a
+    face's UV polygon (rows top first, as the baked images). The atlas maps each face
+    affinely (``geometry.layout_atlas``), so the map is solved from the face's own
+    vertices."""
+    from .denoise import rasterize_faces
+
+    uv = np.asarray(uv, float)
+    rows, cols = np.nonzero(rasterize_faces([uv], px) == 0)
+    A, *_ = np.linalg.lstsq(np.c_[uv, np.ones(len(uv))], np.asarray(poly, float), rcond=None)
+    centres = np.c_[(cols + 0.5) / px, 1.0 - (rows + 0.5) / px, np.ones(len(rows))]
+    return rows, cols, centres @ A
+
+
+def _inside_xy(poly: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    """Which points ``xy`` (K, 2) lie inside the convex polygon ``poly`` (k, 2 or 3)."""
+    p = np.asarray(poly, float)[:, :2]
+    s = np.zeros((len(xy), len(p)))
+    for i in range(len(p)):
+        a, b = p[i], p[(i + 1) % len(p)]
+        s[:, i] = (b[0] - a[0]) * (xy[:, 1] - a[1]) - (b[1] - a[1]) * (xy[:, 0] - a[0])
+    return np.all(s >= -1e-12, axis=1) | np.all(s <= 1e-12, axis=1)
+
+
+def lightmap_floor_disc(lightmap: np.ndarray, faces, centre_xy, radius: float,
+                        z_cam: float) -> tuple[np.ndarray, np.ndarray]:
+    """A ``floor_disc`` reading from a lightmap (value ``E/pi``): the mean over the texels
+    within ``radius`` of ``centre_xy`` of ``pi rho v``, on the up-facing surfaces a
+    downward camera at ``z_cam`` sees there (the highest below it). ``faces``: the atlas
+    faces as ``(polygon (k, 3), uv (k, 2), rho (3,))``. Returns (reading (3,) W/m^2, the
+    texels' ``pi rho v`` (K, 3)) -- the same quantity the sensor task renders, from the
+    bake instead (``lightmap.shape[0]`` is the atlas size)."""
+    px = lightmap.shape[0]
+    c = np.asarray(centre_xy, float)[:2]
+    up = []
+    for poly, uv, rho in faces:
+        p = np.asarray(poly, float)
+        n = np.cross(p[1] - p[0], p[2] - p[0])
+        if n[2] > 0.99 * np.linalg.norm(n) and p[:, 2].max() < z_cam:
+            up.append((p, uv, np.asarray(rho, float)))
+    vals = []
+    for p, uv, rho in up:
+        rows, cols, w = atlas_texels(p, uv, px)
+        near = np.hypot(w[:, 0] - c[0], w[:, 1] - c[1]) <= radius
+        if not near.any():
+            continue
+        rows, cols, w = rows[near], cols[near], w[near]
+        seen = np.ones(len(w), bool)
+        for q, _, _ in up:  # hidden under a higher up-facing surface?
+            if q[0, 2] > p[0, 2] + 1e-9:
+                seen &= ~_inside_xy(q, w[:, :2])
+        vals.append(np.pi * rho * lightmap[rows[seen], cols[seen]])
+    if not vals or not sum(len(v) for v in vals):
+        raise ValueError(f"no lightmap texel within {radius} m of {list(c)}: enlarge the disc")
+    v = np.concatenate(vals)
+    return v.mean(axis=0), v

@@ -631,6 +631,70 @@ def perspective_camera(scene: Any, location: Sequence[float], look_at: Sequence[
 
 
 # ---------------------------------------------------------------------------------------
+# the plane-illuminance probe (docs/farm.md, "Sensor models")
+# ---------------------------------------------------------------------------------------
+PROBE_PATCH_M = 0.01  # side of the probe's white square
+PROBE_VIEW_M = 1e-4   # side of what its camera sees (see probe_camera)
+PROBE_STANDOFF_M = 1e-4  # the camera's distance in front of the patch
+PROBE_PX = 8  # the probe image is PROBE_PX x PROBE_PX pixels (see probe_camera)
+
+
+def probe_patch(scene: Any, name: str = "lightloop_probe") -> Any:
+    """A white Lambertian square (reflectance 1, ``PROBE_PATCH_M`` wide) visible to camera
+    rays only: it casts no shadow and no other ray sees it, so it changes no other light
+    path. Seen by :func:`probe_camera`, its radiance is ``L = E / pi`` with ``E`` the
+    illuminance on its plane (Cycles' own next-event estimation for lamps and the sun,
+    BSDF sampling for the rest): an ideal cosine receiver. Reuses an existing one."""
+    ob = scene.objects.get(name)
+    if ob is not None:
+        return ob
+    h = PROBE_PATCH_M / 2
+    mat = diffuse_material(f"{name}_white", (1.0, 1.0, 1.0))
+    ob = mesh_object(name, [[(-h, -h, 0.0), (h, -h, 0.0), (h, h, 0.0), (-h, h, 0.0)]], [mat], [0],
+                     scene.collection)
+    for flag in ("visible_diffuse", "visible_glossy", "visible_transmission",
+                 "visible_volume_scatter", "visible_shadow"):
+        setattr(ob, flag, False)
+    ob["lightloop_temp"] = True
+    return ob
+
+
+def probe_camera(scene: Any, patch: Any, position: Sequence[float], direction: Sequence[float],
+                 name: str = "lightloop_probe_camera") -> Any:
+    """Put ``patch`` at ``position`` facing ``direction`` and a ``PROBE_PX`` square
+    orthographic camera ``PROBE_STANDOFF_M`` in front of it, looking back at its centre;
+    the reading is the mean over the image (every pixel sees the same point).
+
+    The camera sees only a ``PROBE_VIEW_M`` square of the patch, so the reading is the
+    illuminance at the sensor's point: a 1-pixel render does not spread its samples
+    evenly over the pixel (measured: a 1 cm view under a panel read 1.2 % low where the
+    illuminance varied +-2.5 % across it; the same view as 5 x 5 pixels averaged right);
+    at 0.1 mm every closed-form case was within 0.012 %. Several pixels, because Cycles'
+    cost per path grows with the samples per pixel (measured, the same 4096 paths: 1 x 1
+    px 0.40 s of CPU, 2 x 2 0.10 s, 4 x 4 0.03 s; 7 us a path from 16 pixels up)."""
+    from mathutils import Vector
+
+    d = Vector(tuple(float(x) for x in direction)).normalized()
+    p = Vector(tuple(float(x) for x in position))
+    patch.location = p
+    patch.rotation_euler = d.to_track_quat("Z", "Y" if abs(d.y) < 0.999 else "X").to_euler()
+    ob = _camera(scene, name)
+    cd = ob.data
+    cd.type = "ORTHO"
+    cd.ortho_scale = PROBE_VIEW_M
+    cd.sensor_fit = "AUTO"
+    cd.shift_x = cd.shift_y = 0.0
+    cd.clip_start = PROBE_STANDOFF_M / 100
+    cd.clip_end = PROBE_STANDOFF_M * 3  # nothing beyond the patch
+    ob.location = p + PROBE_STANDOFF_M * d
+    ob.rotation_euler = _track(-d)
+    scene.render.resolution_x = scene.render.resolution_y = PROBE_PX
+    scene.render.resolution_percentage = 100
+    scene.render.pixel_aspect_x = scene.render.pixel_aspect_y = 1.0
+    return ob
+
+
+# ---------------------------------------------------------------------------------------
 # light groups
 # ---------------------------------------------------------------------------------------
 def clear_lightgroups(scene: Any) -> None:

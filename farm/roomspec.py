@@ -56,7 +56,11 @@ NAMED_COLOURS: dict[str, RGB] = {
 WALLS = ("-x", "+x", "-y", "+y")
 FIXTURE_KINDS = ("panel", "troffer", "can")
 FURNITURE_KINDS = ("box", "table", "chair")
-SENSOR_MODELS = ("ideal-disc", "cosine", "fisheye")
+# sensor models (what the farm bakes into the sensor's rows; bundle.format.SENSOR_MODELS):
+# "plane" (default) reads the illuminance on the sensor's own plane, "floor_disc" the paper's
+# downward disc; the older labels stay accepted as aliases
+SENSOR_MODELS = ("plane", "floor_disc")
+SENSOR_MODEL_ALIASES = {"ideal-disc": "floor_disc", "cosine": "plane", "fisheye": "plane"}
 
 # Default beam spread of Cycles' area light per kind (deg; 180 = Lambertian panel).
 DEFAULT_SPREAD = {"panel": 180.0, "troffer": 120.0, "can": 90.0}
@@ -168,7 +172,7 @@ class SensorSpec:
     id: str
     position: Vec3
     direction: Vec3 = (0.0, 0.0, -1.0)
-    model: str = "ideal-disc"
+    model: str = "plane"  # SENSOR_MODELS
     fov_deg: float = 180.0
     disc_radius: float = 0.15  # ideal sensor: radius (m) of the floor disc it averages
     fixture: str | None = None
@@ -740,7 +744,8 @@ def _sensor(r: _R, st: Any, f: str, default_id: str, sdef: dict, base: dict | No
     fx = d.get("fixture")
     return SensorSpec(id=_check_id(r, f, d.get("id", default_id)), position=r.vec(d, f, "position", 3, length=True),  # type: ignore[arg-type]
                       direction=tuple(x / n for x in direc),  # type: ignore[arg-type]
-                      model=r.str_(d, f, "model", "ideal-disc", choices=SENSOR_MODELS),
+                      model=SENSOR_MODEL_ALIASES.get(m := r.str_(d, f, "model", "plane", choices=(
+                          *SENSOR_MODELS, *SENSOR_MODEL_ALIASES)), m),
                       fov_deg=r.num(d, f, "fov_deg", 180.0, lo=1.0, hi=180.0),
                       disc_radius=r.num(d, f, "disc_radius", 0.15, length=True, lo=0.0, lo_open=True),
                       fixture=None if fx is None else str(fx))

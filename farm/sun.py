@@ -173,27 +173,37 @@ DEFAULT_PRECIPITABLE_WATER_CM = 1.0  # pvlib simplified Solis' default
 
 
 def clear_sky(apparent_elevation_deg: np.ndarray | float,
-              precipitable_water_cm: float = DEFAULT_PRECIPITABLE_WATER_CM
-              ) -> tuple[np.ndarray, np.ndarray]:
+              precipitable_water_cm: float = DEFAULT_PRECIPITABLE_WATER_CM,
+              day_of_year: np.ndarray | float = 172) -> tuple[np.ndarray, np.ndarray]:
     """(DNI, DHI) W/m^2 of pvlib's simplified Solis clear sky (aerosol optical depth 0.1 at
-    700 nm, sea-level pressure, precipitable water ``W`` cm); 0 at night."""
+    700 nm, sea-level pressure, precipitable water ``W`` cm); 0 at night.
+
+    Solis scales with the extraterrestrial irradiance ``I0``; it is given the day's
+    ``I0 = 1367 E0(day)`` (``efficacy.extraterrestrial_irradiance``, Spencer's eccentricity
+    factor: the same ``I0`` Perez's efficacies use), not pvlib's default fixed 1364 W/m^2
+    (which is the annual mean: early July is 3.3 % below it, early January 3.4 % above)."""
     import pvlib
 
+    from .efficacy import extraterrestrial_irradiance
+
     el = np.atleast_1d(np.asarray(apparent_elevation_deg, dtype=float))
+    i0 = np.broadcast_to(extraterrestrial_irradiance(day_of_year), el.shape)
     dni = np.zeros_like(el)
     dhi = np.zeros_like(el)
     up = el > NIGHT_ELEVATION_DEG
     if np.any(up):
-        cs = pvlib.clearsky.simplified_solis(el[up], precipitable_water=float(precipitable_water_cm))
+        cs = pvlib.clearsky.simplified_solis(el[up], precipitable_water=float(precipitable_water_cm),
+                                             dni_extra=i0[up])
         dni[up] = np.nan_to_num(np.asarray(cs["dni"], dtype=float), nan=0.0).clip(min=0)
         dhi[up] = np.nan_to_num(np.asarray(cs["dhi"], dtype=float), nan=0.0).clip(min=0)
     return dni, dhi
 
 
 def clear_sky_dni(apparent_elevation_deg: np.ndarray | float,
-                  precipitable_water_cm: float = DEFAULT_PRECIPITABLE_WATER_CM) -> np.ndarray:
+                  precipitable_water_cm: float = DEFAULT_PRECIPITABLE_WATER_CM,
+                  day_of_year: np.ndarray | float = 172) -> np.ndarray:
     """Direct normal irradiance (W/m^2) of pvlib's simplified Solis clear sky; 0 at night."""
-    return clear_sky(apparent_elevation_deg, precipitable_water_cm)[0]
+    return clear_sky(apparent_elevation_deg, precipitable_water_cm, day_of_year)[0]
 
 
 def sun_strength(apparent_elevation_deg: np.ndarray | float,
@@ -205,7 +215,7 @@ def sun_strength(apparent_elevation_deg: np.ndarray | float,
     from .efficacy import perez_efficacy
 
     el = np.atleast_1d(np.asarray(apparent_elevation_deg, dtype=float))
-    dni, dhi = clear_sky(el, precipitable_water_cm)
+    dni, dhi = clear_sky(el, precipitable_water_cm, day_of_year)
     if beam_efficacy_lm_per_w is not None:
         return dni * float(beam_efficacy_lm_per_w) / LM_PER_W
     out = np.zeros_like(el)
@@ -318,7 +328,7 @@ def sun_states(times: Sequence[_dt.datetime], site: Any, daylight: Any | None = 
     if nishita is not None and nishita.key != nishita_key(daylight, altitude):
         raise ValueError(f"the Nishita table was measured for {nishita.key}, "
                          f"not for this sky {nishita_key(daylight, altitude)}")
-    dni, dhi = clear_sky(app_el, w_cm)
+    dni, dhi = clear_sky(app_el, w_cm, np.array([t.timetuple().tm_yday for t in times], float))
     out = []
     for t, a, e, d, h in zip(times, az, app_el, dni, dhi):
         ra = (float(a) - site.north_deg) % 360.0

@@ -51,6 +51,7 @@ from ..bundle import atomic_write_bytes, atomic_write_text  # noqa: E402
 from ..bundle.lightmaps import write_exr  # noqa: E402
 from . import denoise as DN  # noqa: E402
 from . import readout as S  # noqa: E402
+from . import sensor_render as SR  # noqa: E402
 
 DONE_SUFFIX = ".done.json"
 
@@ -86,23 +87,39 @@ def _open(task: dict[str, Any]) -> Any:
     return bpy.context.scene
 
 
-def _configure(scene: Any, task: dict[str, Any], *, samples: int, threshold: float,
-               daylight: bool) -> None:
+def _configure(scene: Any, task: dict[str, Any], *, samples: int, threshold: float) -> None:
+    """The quality's Cycles settings. Every basis uses the same transparent bounces: paths
+    pass through the glazing and through every area light to the luminaire body behind
+    it (the panel model, docs/farm.md "Luminaires"), whether that light is on or off."""
     from . import render as R
 
     q = task["quality"]
     R.configure_cycles(scene, samples=samples, adaptive_threshold=threshold,
                        max_bounces=q["max_bounces"], diffuse_bounces=q["diffuse_bounces"],
-                       transparent_bounces=q["daylight_transparent_bounces"] if daylight else 0,
+                       transparent_bounces=q["transparent_bounces"],
                        adaptive_min_samples=q.get("adaptive_min_samples", 0),
                        threads=task.get("threads"), seed=int(task.get("seed", 0)))
+
+
+def _fisheye_bounces(scene: Any, q: dict[str, Any]) -> None:
+    """One bounce fewer for fisheye renders than the quality's: a fisheye's camera ray
+    lands on a surface, which is already one reflection before the sensor, while the
+    probe (``C_cos``), the lightmaps and the floor discs count the quality's bounces from
+    the point they read. So every sensor quantity holds light after at most
+    ``diffuse_bounces`` reflections (measured in the tiny room at draft: with the same
+    bounces the fisheye cosine sum read 3.5 % above the probe and a bake at the same point,
+    with one fewer within 1 %; docs/farm.md "Sensor models")."""
+    scene.cycles.diffuse_bounces = max(0, int(q["diffuse_bounces"]) - 1)
+    scene.cycles.max_bounces = max(0, int(q["max_bounces"]) - 1)
 
 
 def _set_state(scene: Any, room: dict[str, Any], *, on: list[str] | None, sun: dict | None) -> None:
     """Exactly the listed fixture objects emit; sun + sky only when ``sun`` is given.
 
     Lights that are neither fixtures, portals nor the lightloop sun are always off, so
-    every basis holds exactly one thing's light.
+    every basis holds exactly one thing's light. The ground outside the windows is there
+    for daylight only: fixture light that leaves through a window is lost (the ground
+    would return a fraction of a per cent of it), so fixture bases do not depend on it.
     """
     from . import render as R
 
@@ -116,6 +133,9 @@ def _set_state(scene: Any, room: dict[str, Any], *, on: list[str] | None, sun: d
                 ob.hide_render = False
             elif ob.name != room.get("sun"):
                 ob.hide_render = True
+    ground = scene.objects.get("lightloop_ground")
+    if ground is not None:
+        ground.hide_render = sun is None
     sun_ob = scene.objects.get(room.get("sun") or "")
     if sun is None:
         if sun_ob is not None:
@@ -146,14 +166,22 @@ def _lightgroup_names(n: int) -> list[str]:
     return [f"g{i:03d}" for i in range(n)]
 
 
+def _fixture_groups(scene: Any, room: dict[str, Any]) -> list[str]:
+    """One light group per fixture (in room order); returns the group names."""
+    from . import render as R
+
+    names = _lightgroup_names(len(room["fixtures"]))
+    R.set_lightgroups(scene, {g: [scene.objects[f["object"]]] for g, f in zip(names, room["fixtures"])})
+    return names
+
+
 def _render_groups(scene: Any, room: dict[str, Any], q: dict[str, Any] | None = None
                    ) -> tuple[dict[str, np.ndarray], list[str]]:
     """Render with one light group per fixture; returns passes and the group names
     (plus the denoising passes when ``q`` denoises fixture views, see :func:`_render_display`)."""
     from . import render as R
 
-    names = _lightgroup_names(len(room["fixtures"]))
-    R.set_lightgroups(scene, {g: [scene.objects[f["object"]]] for g, f in zip(names, room["fixtures"])})
+    names = _fixture_groups(scene, room)
     passes = _render_display(scene, q, "fixture_view") if q is not None else R.render_passes(scene)
     missing = [g for g in names if f"Combined_{g}" not in passes]
     if missing:
@@ -202,7 +230,7 @@ def task_lightmap(task: dict[str, Any]) -> dict[str, Any]:
     p, q = task["params"], task["quality"]
     room = p["room"]
     scene = _open(task)
-    _configure(scene, task, samples=q["bake_samples"], threshold=q["bake_adaptive_threshold"], daylight=False)
+    _configure(scene, task, samples=q["bake_samples"], threshold=q["bake_adaptive_threshold"])
     _set_state(scene, room, on=[p["fixture_object"]], sun=None)
     R.clear_lightgroups(scene)
     img, proxy = _bake(scene, room, q)
@@ -267,38 +295,24 @@ def _lightmap_meta(task: dict[str, Any], q: dict[str, Any], extra: dict[str, Any
     return m
 
 
-def _ortho_setup(scene: Any, p: dict[str, Any]) -> np.ndarray:
-    from . import render as R
-
-    R.ortho_camera(scene, p["frame"], p["z_cam"])
-    xy = np.array([s["position"][:2] for s in p["sensors"]], float)
-    r = np.array([s.get("disc_radius", 0.15) for s in p["sensors"]], float)
-    return S.disc_masks(p["frame"], xy, r)
-
-
 def task_sensor_c(task: dict[str, Any]) -> dict[str, Any]:
-    """Ideal sensors x all fixtures: one orthographic render, one light group per fixture."""
-    from .photometry import radiance_to_raw
-
+    """Every sensor x every fixture: per sensor one small render with one light group per
+    fixture (``farm/sensor_render.py``): its floor-disc window (``floor_disc`` sensors) and
+    its cosine probe (every sensor: ``C_cos``, and the reading of ``plane`` sensors)."""
     p, q = task["params"], task["quality"]
     room = p["room"]
     scene = _open(task)
     # no adaptive sampling for light-group renders: it stops a pixel once the *combined*
     # image has converged, while each group (one fixture's small share) is still noisy
-    _configure(scene, task, samples=q["sensor_samples"], threshold=0.0, daylight=False)
+    _configure(scene, task, samples=q["sensor_samples"], threshold=0.0)
     _set_state(scene, room, on=[f["object"] for f in room["fixtures"]], sun=None)
-    masks = _ortho_setup(scene, p)
-    passes, names = _render_groups(scene, room)
-    M, N = len(p["sensors"]), len(room["fixtures"])
-    C = np.zeros((3 * M, 3 * N))
-    for n, g in enumerate(names):
-        vals = radiance_to_raw(S.disc_means(passes[f"Combined_{g}"].astype(np.float64), masks))  # (M, 3)
-        for k in range(3):
-            C[k::3, 3 * n + k] = vals[:, k]
-    err = _group_sum_error(passes, names)
-    comb = radiance_to_raw(S.disc_means(passes["Combined"].astype(np.float64), masks)).reshape(-1)
-    save_npz(task["outputs"][0], C=C, combined=comb, lightgroup_sum_rel_err=err)
-    return {"lightgroup_sum_rel_err": err, "max": float(C.max())}
+    names = _fixture_groups(scene, room)
+    r = SR.read_sensors(scene, p["sensors"], frame=p["frame"], z_cam=p["z_cam"], groups=names,
+                        disc=(q["sensor_samples"], 0.0), probe=(q["probe_samples"], 0.0))
+    C, C_cos = SR.fixture_major(r.row), SR.fixture_major(r.cos)
+    save_npz(task["outputs"][0], C=C, C_cos=C_cos, combined=r.combined.reshape(-1),
+             lightgroup_sum_rel_err=r.group_sum_rel_err)
+    return {"lightgroup_sum_rel_err": r.group_sum_rel_err, "max": float(C.max()), "renders": r.renders}
 
 
 def _fisheye_bins(img: np.ndarray, bw: np.ndarray) -> np.ndarray:
@@ -313,10 +327,10 @@ def task_angles(task: dict[str, Any]) -> dict[str, Any]:
     p, q = task["params"], task["quality"]
     room = p["room"]
     scene = _open(task)
-    _configure(scene, task, samples=q["fisheye_samples"], threshold=0.0, daylight=False)
+    _configure(scene, task, samples=q["fisheye_samples"], threshold=0.0)
+    _fisheye_bounces(scene, q)
     _set_state(scene, room, on=[f["object"] for f in room["fixtures"]], sun=None)
-    names = _lightgroup_names(len(room["fixtures"]))
-    R.set_lightgroups(scene, {g: [scene.objects[f["object"]]] for g, f in zip(names, room["fixtures"])})
+    names = _fixture_groups(scene, room)
     bw, cw = S.fisheye_weights(q["fisheye_px"], p["angle_edges_deg"])
     sens = p["sensors"]
     B, N, K = bw.shape[0], len(names), len(sens)
@@ -357,7 +371,7 @@ def task_view_fixtures(task: dict[str, Any]) -> dict[str, Any]:
     p, q = task["params"], task["quality"]
     room = p["room"]
     scene = _open(task)
-    _configure(scene, task, samples=q["view_samples"], threshold=0.0, daylight=False)  # light groups
+    _configure(scene, task, samples=q["view_samples"], threshold=0.0)  # light groups
     _set_state(scene, room, on=[f["object"] for f in room["fixtures"]], sun=None)
     w, h = _view_setup(scene, p["view"], q)
     passes, names = _render_groups(scene, room, q)
@@ -376,32 +390,35 @@ def task_view_fixtures(task: dict[str, Any]) -> dict[str, Any]:
 def task_daylight(task: dict[str, Any]) -> dict[str, Any]:
     """Every basis of one daylight time, sharing one scene set-up:
 
-    the ideal-sensor row of D (ortho render), optionally D_by_angle (one fisheye per sensor,
-    same persistent Cycles session), each named view, then the lightmap bake.
+    the sensor rows of D and D_cos (per sensor its floor-disc window and/or its cosine
+    probe, ``farm/sensor_render.py``), optionally D_by_angle (one fisheye per sensor, same
+    persistent Cycles session), each named view, then the lightmap bake.
     """
     from . import render as R
-    from .photometry import RAW_TO_LUX, radiance_to_raw
+    from .photometry import RAW_TO_LUX
 
     p, q = task["params"], task["quality"]
     room, sun = p["room"], p["sun"]
     scene = _open(task)
-    _configure(scene, task, samples=q["daylight_sensor_samples"], threshold=q["sensor_adaptive_threshold"],
-               daylight=True)
+    thr = q["sensor_adaptive_threshold"]
+    _configure(scene, task, samples=q["daylight_sensor_samples"], threshold=thr)
     _set_state(scene, room, on=[], sun=sun)
     R.clear_lightgroups(scene)
-    masks = _ortho_setup(scene, p)
-    img = R.render_passes(scene)["Combined"].astype(np.float64)
-    d = radiance_to_raw(S.disc_means(img, masks)).reshape(-1)  # row 3m+k
-    arrays: dict[str, Any] = {"d": d}
+    r = SR.read_sensors(scene, p["sensors"], frame=p["frame"], z_cam=p["z_cam"], groups=None,
+                        disc=(q["daylight_sensor_samples"], thr), probe=(q["daylight_probe_samples"], thr))
+    d = r.row[:, 0, :].reshape(-1)  # row 3m+k
+    arrays: dict[str, Any] = {"d": d, "d_cos": r.cos[:, 0, :].reshape(-1)}
     if q.get("d_by_angle"):
         scene.cycles.samples = int(q["d_fisheye_samples"])
         scene.cycles.use_adaptive_sampling = False
+        _fisheye_bounces(scene, q)
         bw, _ = S.fisheye_weights(q["d_fisheye_px"], p["angle_edges_deg"])
         Db = np.zeros((bw.shape[0], 3 * len(p["sensors"])))
         for m, s in enumerate(p["sensors"]):
             R.fisheye_camera(scene, s["position"], s["direction"], q["d_fisheye_px"])
             Db[:, 3 * m:3 * m + 3] = _fisheye_bins(R.render_passes(scene)["Combined"], bw)
         arrays["d_by_angle"] = Db
+        scene.cycles.diffuse_bounces, scene.cycles.max_bounces = q["diffuse_bounces"], q["max_bounces"]
     save_npz(task["outputs"][0], **arrays)
     meta_sun = {"time": sun["time"], "sun_azimuth_deg": sun["azimuth_deg"],
                 "sun_elevation_deg": sun["elevation_deg"], "sun_strength": sun["strength"],
@@ -416,7 +433,7 @@ def task_daylight(task: dict[str, Any]) -> dict[str, Any]:
         _view_setup(scene, v, q)
         _write_view(q, "daylight_view", out, _render_display(scene, q, "daylight_view"), "Combined", _meta(task, {
             "view": v["name"], "value": "radiance W/m^2/sr", "radiance_to_nits": RAW_TO_LUX, **meta_sun}))
-    _configure(scene, task, samples=q["bake_samples"], threshold=q["bake_adaptive_threshold"], daylight=True)
+    _configure(scene, task, samples=q["bake_samples"], threshold=q["bake_adaptive_threshold"])
     lm, proxy = _bake(scene, room, q)
     _write_lightmap(task, q, "daylight_lightmap", task["outputs"][1], lm, proxy, meta_sun)
     return {"max_d": float(d.max()), "lightmap_mean": float(lm.mean())}

@@ -254,3 +254,59 @@ def test_d_by_angle_when_the_quality_asks_for_it(tmp_path):
     assert np.all(e > 0)
     cb = np.tensordot(band_mean_cosines(b.angle_edges_deg), b.C_by_angle, 1)
     assert cb.max() < 20 and cb.max() > 0.05  # same unit as C (max C = 1), not raw W/m^2
+
+
+def _rerun(task, where, seed):
+    """Run a finished bake task again in-process with another seed, writing to ``where``."""
+    from lightloop.farm import worker
+
+    raw = [o for o in task["outputs"] if "/denoised/" not in o]  # no display copies
+    t = dict(task, seed=seed, log=None, quality=dict(task["quality"], denoise_display=[]),
+             outputs=[str(where / f"{i}_{Path(o).name}") for i, o in enumerate(raw)])
+    worker.run_task(t)
+    return t["outputs"]
+
+
+def test_lightmaps_and_sensor_rows_agree_at_the_sensor_points(tiny_bundle, tmp_path):
+    """Every floor-disc reading, derived from the lightmaps instead (``pi rho E/pi`` over
+    the texels of the surface a downward camera sees in the disc: the floor, or the
+    block's top under S03), equals the sensor row: each sensor's total over the fixtures
+    (C) and its noon daylight reading (D), within 4 standard errors (the rows' from a
+    second seed, the lightmaps' from adjacent-texel differences) plus 1 % (texels and
+    pixels sample the disc differently)."""
+    from lightloop.farm import plan
+    from lightloop.farm.geometry import material_rgb, room_parts
+    from lightloop.farm.quality import get_quality
+    from lightloop.farm.readout import lightmap_floor_disc
+    from lightloop.farm.runner import plan_bake
+
+    path = tiny_bundle[0]
+    b = load_bundle(path)
+    spec, _, q, cache, _ = plan_bake("tiny", path, "draft")
+    room = json.loads((cache / "room.json").read_text())
+    tasks = {t["id"]: t for t in plan.stage2(spec, room, get_quality("draft"), cache)}
+    parts = room_parts(spec, q.lightmap_px, q.gutter_px)
+    faces = [(p.polys[i], p.uvs[i], material_rgb(spec, p.materials[i])) for p in parts for i in range(len(p.polys))]
+    _, z_cam = plan.ortho_setup(room, q)
+    raw = b.lux_per_unit / 683.0
+    with np.load(_rerun(tasks["sensor.fixtures"], tmp_path, seed=1)[0]) as z:
+        C2 = z["C"]
+    with np.load(_rerun(tasks["daylight.000"], tmp_path, seed=1)[0]) as z:
+        D2 = z["d"]
+
+    def from_lightmap(rel, m):
+        img = read_exr(path / rel)[0].astype(float)
+        s = b.sensors[m]
+        r, v = lightmap_floor_disc(img, faces, s.position, s.extra["disc_radius"], z_cam)
+        return r[1], np.std(np.diff(v[:, 1])) / math.sqrt(2 * len(v))
+
+    lm = b.extra["lightmaps"]
+    for m in range(b.n_sensors):
+        rows = {"C": (b.C[3 * m + 1, 1::3].sum() * raw, C2[3 * m + 1, 1::3].sum()),
+                "D": (b.D[0, 3 * m + 1] * raw, D2[3 * m + 1])}
+        lmv = {"C": [from_lightmap(lm["fixtures"][f], m) for f in b.fixture_ids],
+               "D": [from_lightmap(lm["times"][0], m)]}
+        for kind, (a, a2) in rows.items():
+            L = sum(x for x, _ in lmv[kind])
+            se = math.hypot(abs(a - a2) / math.sqrt(2) + 0.003 * a, math.sqrt(sum(e * e for _, e in lmv[kind])))
+            assert abs(a - L) < 4 * se + 0.01 * L, (kind, b.sensor_ids[m], a / L, se / L)

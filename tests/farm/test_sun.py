@@ -72,6 +72,15 @@ def test_sun_lamp_euler_points_minus_z_at_the_room():
         assert d == pytest.approx(-sun.sun_vector(az, el, 0), abs=1e-12)
 
 
+# the day's extraterrestrial irradiance for 1 June (day 152): pvlib's Spencer series with
+# the 1367 W/m^2 constant, checked against the textbook 1 + 0.033 cos(2 pi n / 365)
+I0_JUNE_1 = float(pvlib.irradiance.get_extra_radiation(152, solar_constant=1367.0, method="spencer"))
+
+
+def test_the_days_extraterrestrial_irradiance():
+    assert I0_JUNE_1 == pytest.approx(1367 * (1 + 0.033 * np.cos(2 * np.pi * 152 / 365)), rel=5e-4)
+
+
 def test_night_has_no_sun_and_day_has_clear_sky_strength():
     site = Site(42.7284, -73.6918, "America/New_York")
     s = load_room("conference-60")
@@ -85,9 +94,13 @@ def test_night_has_no_sun_and_day_has_clear_sky_strength():
     n_day = int(np.sum(el > 0))
     assert 88 <= n_day <= 93
     noon = max(states, key=lambda x: x.elevation_deg)
-    # DNI from simplified Solis (W = 1 cm), Perez's beam efficacy, / 683
-    ref = pvlib.clearsky.simplified_solis(np.array([noon.elevation_deg]))["dni"][0]
-    assert noon.dni_w_m2 == pytest.approx(ref, rel=1e-12)
+    # DNI from simplified Solis (W = 1 cm) given the day's extraterrestrial irradiance
+    # (pvlib's own Spencer series with the 1367 W/m^2 constant: 1 June is 2.6 % below it),
+    # not Solis' fixed default of 1364 W/m^2; then Perez's beam efficacy, / 683
+    i0 = I0_JUNE_1
+    ref = pvlib.clearsky.simplified_solis(np.array([noon.elevation_deg]), dni_extra=i0)["dni"][0]
+    assert noon.dni_w_m2 == pytest.approx(ref, rel=1e-9)
+    assert ref < 0.98 * pvlib.clearsky.simplified_solis(np.array([noon.elevation_deg]))["dni"][0]
     assert noon.strength == pytest.approx(ref * noon.beam_efficacy_lm_per_w / 683, rel=1e-12)
     assert noon.beam_efficacy_model == "perez-1990"
     assert 100 < noon.beam_efficacy_lm_per_w < 106  # clear high sun (Perez bin 8)
@@ -103,7 +116,7 @@ def test_fixed_beam_efficacy_overrides_perez():
     fixed = sun.sun_states(t, site, Daylight(date="2013-06-01", beam_efficacy_lm_per_w=100.0))
     perez = sun.sun_states(t, site, Daylight(date="2013-06-01"))
     for f, p in zip(fixed, perez):
-        ref = pvlib.clearsky.simplified_solis(np.array([f.elevation_deg]))["dni"][0]
+        ref = pvlib.clearsky.simplified_solis(np.array([f.elevation_deg]), dni_extra=I0_JUNE_1)["dni"][0]
         assert f.strength == pytest.approx(ref * 100.0 / 683, rel=1e-12)
         assert f.beam_efficacy_model == "fixed" and f.beam_efficacy_lm_per_w == 100.0
         # the sky's target does not depend on the beam override
@@ -116,7 +129,8 @@ def test_precipitable_water_reaches_solis_and_perez():
     site = Site(42.7284, -73.6918, "America/New_York")
     t = [dt.datetime(2013, 6, 1, 9, tzinfo=zoneinfo.ZoneInfo(site.timezone))]
     st = sun.sun_states(t, site, Daylight(date="2013-06-01", precipitable_water_cm=2.5))[0]
-    cs = pvlib.clearsky.simplified_solis(np.array([st.elevation_deg]), precipitable_water=2.5)
+    cs = pvlib.clearsky.simplified_solis(np.array([st.elevation_deg]), precipitable_water=2.5,
+                                         dni_extra=I0_JUNE_1)
     assert st.dni_w_m2 == pytest.approx(float(cs["dni"][0]), rel=1e-12)
     assert st.dhi_w_m2 == pytest.approx(float(cs["dhi"][0]), rel=1e-12)
     p = perez_efficacy(st.dni_w_m2, st.dhi_w_m2, 90 - st.elevation_deg, 2.5, 152)  # 1 June
