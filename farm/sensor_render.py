@@ -65,7 +65,7 @@ def _render(scene: Any, groups: Sequence[str] | None, samples: int, threshold: f
 
 def read_sensors(scene: Any, sensors: Sequence[dict[str, Any]], *, frame: dict[str, Any],
                  z_cam: float, groups: Sequence[str] | None, disc: tuple[int, float],
-                 probe: tuple[int, float]) -> SensorReadings:
+                 probe: tuple[int, float], cosine: bool = True) -> SensorReadings:
     """Read every sensor (dicts with ``position``, ``direction``, ``model``,
     ``disc_radius``) in the scene's current light state.
 
@@ -73,7 +73,8 @@ def read_sensors(scene: Any, sensors: Sequence[dict[str, Any]], *, frame: dict[s
     ``disc``: (samples per pixel, adaptive threshold; 0 = none) of the floor-disc
     renders; ``probe``: (paths in all, adaptive threshold) of each probe render, spread
     over its ``PROBE_PX^2`` pixels (light-group renders must not use adaptive sampling: it
-    stops a pixel once the *combined* image has converged)."""
+    stops a pixel once the *combined* image has converged). ``cosine=False`` skips the
+    probes of ``floor_disc`` sensors (their ``cos`` stays 0; benchmarks)."""
     from . import render as R
 
     probe_spp = (max(1, -(-int(probe[0]) // R.PROBE_PX ** 2)), probe[1])
@@ -97,6 +98,8 @@ def read_sensors(scene: Any, sensors: Sequence[dict[str, Any]], *, frame: dict[s
     patch = R.probe_patch(scene)
     try:
         for m, s in enumerate(sensors):
+            if not cosine and s.get("model", "plane") == "floor_disc":
+                continue
             R.probe_camera(scene, patch, s["position"], s["direction"])
             imgs, c, e = _render(scene, groups, *probe_spp)
             cos[m] = radiance_to_raw(imgs.mean(axis=(1, 2)))

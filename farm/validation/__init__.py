@@ -13,7 +13,10 @@ against the references the field trusts:
 4. ``daylight``   -- sun and sky through a window at two sun positions, against
    Radiance ``gendaylit`` (Perez), sun patch and sky part separately;
 5. ``solar``      -- solar position over a year at several sites against pvlib's SPA,
-   and sunrise/sunset bookkeeping.
+   and sunrise/sunset bookkeeping;
+6. ``panels``     -- the farm's luminaire model (transparent emitters in front of
+   reflecting diffusers) in a grey box whose ceiling is 80 % panels, built and baked by
+   the farm's own build and worker code, against the flux balance.
 
 Modules: :mod:`.closed_forms` (pure maths), :mod:`.measure` (texels -> comparable
 numbers and their noise), :mod:`.radiance` (pyradiance runners), :mod:`.ours` (the farm

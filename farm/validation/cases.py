@@ -21,6 +21,7 @@ CASES = {
     "enclosure": "case_enclosure",
     "daylight": "case_daylight",
     "solar": "case_solar",
+    "panels": "case_panels",
 }
 NEEDS = {
     "direct": ("bpy",),
@@ -28,6 +29,7 @@ NEEDS = {
     "enclosure": ("bpy", "pyradiance"),
     "daylight": ("bpy", "pyradiance"),
     "solar": (),
+    "panels": ("bpy",),
 }
 QUALITIES = ("draft", "final")
 

@@ -69,3 +69,36 @@ def nishita_table(key):
 def ground_plane(name, footprint, **kw):
     """``farm.render.ground_plane``: the farm's diffuse ground around a room."""
     return _render().ground_plane(name, footprint, **kw)
+
+
+# the farm's own room build and basis bake (farm/build.py, farm/worker.py)
+def build_room(spec_data, blend_path, lightmap_px):
+    """``farm.build.build_room`` of a spec dict: returns (the atlas parts of
+    ``farm.geometry.room_parts``, the built scene, its room description)."""
+    import bpy
+
+    from ..build import build_room as _build
+    from ..geometry import room_parts
+    from ..roomspec import parse_room
+
+    spec = parse_room(spec_data, source=str(blend_path))
+    room = _build(spec, blend_path, lightmap_px=lightmap_px)
+    return room_parts(spec, lightmap_px), bpy.context.scene, room
+
+
+def configure_basis(scene, *, samples, bounces, transparent_bounces, seed=0) -> None:
+    """``farm.render.configure_cycles`` as a fixture basis uses it (no adaptive sampling
+    here: the validation compares means)."""
+    _render().configure_cycles(scene, samples=samples, max_bounces=bounces,
+                               diffuse_bounces=bounces, transparent_bounces=transparent_bounces,
+                               seed=seed)
+
+
+def bake_fixtures_on(scene, room, lightmap_px, margin=2):
+    """The worker's lightmap bake (``worker._set_state`` + ``worker._bake``: one joined
+    proxy of the atlas objects, DIFFUSE direct + indirect) with every fixture on."""
+    from .. import worker
+
+    worker._set_state(scene, room, on=[f["object"] for f in room["fixtures"]], sun=None)
+    img, _ = worker._bake(scene, room, {"lightmap_px": lightmap_px, "margin_px": margin})
+    return img

@@ -1,4 +1,4 @@
-"""Cases 1-4 at draft quality: Cycles bakes (through the farm's own primitives) against
+"""Cases 1-4 and 6 (panels) at draft quality: Cycles bakes (through the farm's own primitives) against
 closed forms and Radiance. Each prints its table; a row outside tolerance fails."""
 
 import numpy as np
@@ -39,6 +39,16 @@ def test_enclosure_flux_balance_and_radiance():
     labels = [r.label for r in res.rows]
     assert any("room average" in s for s in labels)
     assert sum("interreflected" in s for s in labels) == 5
+
+
+def test_reflecting_panels_flux_balance():
+    """The farm's luminaire model (issue 19): panels over 80 % of a grey box's ceiling, all
+    on, every surface the same grey: the room average is the flux balance's, while the old
+    rule (lamps ending the paths that reach them) read several per cent low."""
+    res = _run("panels")
+    new, old = res.rows
+    assert new.mode == "rel" and "every surface" in new.label
+    assert old.ratio < 1 - 5 * old.sigma - 0.03  # the old rule: clearly below the balance
 
 
 def test_daylight_sun_patch_and_sky():
