@@ -1,16 +1,15 @@
-"""Bake-farm benchmark: seconds per basis per quality preset, noise per basis, and the
-speed ratio of light-group sensor extraction against one render per fixture.
+"""Bake-farm benchmark: seconds per basis per quality preset and noise per basis.
 
     python benchmarks/bake.py                         # tiny room, draft + preview (~1-2 min)
     python benchmarks/bake.py --room conference-60 --presets draft --workers 2
-    python benchmarks/bake.py --ratio-only --room conference-60
 
 Prints, per preset: wall time, task-seconds per basis kind (from the farm's sidecars), and
 the relative noise of one fixture lightmap (per texel, where that fixture gives >= 10 % of
-its peak) and of the ideal-sensor C (own-fixture readings); both from two bakes/renders with
-different seeds: rms(a - b) / sqrt(2) / mean. Then, for the room at draft, the time
-of ONE orthographic render with one light group per fixture against N renders with one
-fixture on each, and their ratio (the issue's light-group speed-up).
+its peak), of the sensor rows C and the cosine readings C_cos (own-fixture readings), of
+C_by_angle and of D and D_cos at noon; each from two bakes/renders with different seeds
+through the worker's own code: rms(a - b) / sqrt(2) / mean. The light-group speed-up at
+equal noise and the comparison with Radiance's rcontrib are in
+``benchmarks/sensor_transport.py``.
 
 Targets (issue 3, this 2-core machine): conference-60 at draft < 10 min, preview < 40 min.
 Runs a real bake: it uses the CPU fully for its duration.
@@ -38,84 +37,71 @@ def _bake(room: str, preset: str, workers: int, root: Path) -> tuple[float, dict
     return wall, rep
 
 
-def _noise_and_ratio(room_dir: Path, preset: str, ratio: bool) -> dict:
-    """In-process measurements on a baked room's cache (needs bpy)."""
-    import bpy
+def _noise(room_dir: Path, preset: str) -> dict:
+    """In-process noise measurements on a baked room's cache (needs bpy), through the
+    worker's own set-up and ``farm/sensor_render.py``: two seeds each."""
     import numpy as np
 
-    from lightloop.farm import render as R, sensors as S, worker
+    from lightloop.farm import render as R, readout as S, sensor_render as SR, worker
     from lightloop.farm.plan import ortho_setup
     from lightloop.farm.quality import get_quality
-    from lightloop.farm.photometry import radiance_to_raw
 
     cache = Path(str(room_dir) + ".farm")
     room = json.loads((cache / "room.json").read_text())
     q = get_quality(preset)
-    blend = str(cache / "room.blend")
     objs = [f["object"] for f in room["fixtures"]]
     res: dict = {}
 
-    def open_():
-        bpy.ops.wm.open_mainfile(filepath=blend)
-        return bpy.context.scene
+    def scene(seed, samples, threshold=0.0, on=(), sun=None):
+        task = {"blend": str(cache / "room.blend"), "quality": q.to_json(), "seed": seed, "threads": 1}
+        sc = worker._open(task)
+        worker._configure(sc, task, samples=samples, threshold=threshold)
+        worker._set_state(sc, room, on=list(on), sun=sun)
+        return sc
+
+    def rel(a, b, sel=None):
+        a, b = (np.asarray(x, float) if sel is None else np.asarray(x, float)[sel] for x in (a, b))
+        return float(np.sqrt(np.mean((a - b) ** 2) / 2) / np.mean((a + b) / 2))
 
     # lightmap noise: fixture 0 baked with two seeds
     bakes = []
     for seed in (1, 2):
-        sc = open_()
-        R.configure_cycles(sc, samples=q.bake_samples, adaptive_threshold=q.bake_adaptive_threshold,
-                           max_bounces=q.max_bounces, diffuse_bounces=q.diffuse_bounces, seed=seed)
-        worker._set_state(sc, room, on=[objs[0]], sun=None)
-        proxy = R.join_copies(sc, [sc.objects[n] for n in room["atlas_objects"]])
+        sc = scene(seed, q.bake_samples, q.bake_adaptive_threshold, on=objs[:1])
         t0 = time.perf_counter()
-        bakes.append(R.bake_diffuse(sc, [proxy], q.lightmap_px).astype(float))
+        bakes.append(worker._bake(sc, room, q.to_json())[0].astype(float))
         res["lightmap_bake_s"] = time.perf_counter() - t0
     a, b = bakes
-    m = 0.5 * (a + b)
-    lit = m > 0.1 * m.max()  # the texels this fixture lights (>= 10 % of its peak)
-    res["lightmap_noise_rel"] = float(np.sqrt(np.mean((a - b)[lit] ** 2) / 2) / np.mean(m[lit]))
+    lit = (a + b) / 2 > 0.1 * ((a + b) / 2).max()  # the texels this fixture lights (>= 10 % of its peak)
+    res["lightmap_noise_rel"] = rel(a[lit], b[lit])
 
-    # ideal-sensor noise (all fixtures on, light groups), two seeds
+    # sensor rows and cosine readings (all fixtures on, light groups), two seeds
     frame, z = ortho_setup(room, q)
-    xy = np.array([s["position"][:2] for s in room["sensors"]])
-    masks = S.disc_masks(frame, xy, np.array([s.get("disc_radius", 0.15) for s in room["sensors"]]))
-    names = [f"g{i:03d}" for i in range(len(objs))]
-    Cs, t_groups = [], 0.0
+    idx = {f["id"]: n for n, f in enumerate(room["fixtures"])}
+    own = [(m, idx[s["fixture"]]) for m, s in enumerate(room["sensors"]) if s.get("fixture") in idx]
+    sel = (np.array([m for m, _ in own]), np.array([n for _, n in own])) if own else None
+    reads = []
     for seed in (1, 2):
-        sc = open_()
-        R.configure_cycles(sc, samples=q.sensor_samples, adaptive_threshold=0.0,
-                           max_bounces=q.max_bounces, diffuse_bounces=q.diffuse_bounces, seed=seed)
-        worker._set_state(sc, room, on=objs, sun=None)
-        R.ortho_camera(sc, frame, z)
-        R.set_lightgroups(sc, {g: [sc.objects[o]] for g, o in zip(names, objs)})
-        t0 = time.perf_counter()
-        passes = R.render_passes(sc)
-        t_groups = time.perf_counter() - t0
-        Cs.append(np.stack([radiance_to_raw(S.disc_means(passes[f"Combined_{g}"].astype(float), masks))
-                            for g in names], axis=2))  # (M, 3, N)
-    own = [(Cs[0][m, 1, n], Cs[1][m, 1, n]) for m, s in enumerate(room["sensors"])
-           for n, f in enumerate(room["fixtures"]) if s.get("fixture") == f["id"]] or \
-          [(Cs[0][m, 1, :].max(), Cs[1][m, 1, :].max()) for m in range(len(room["sensors"]))]
-    own = np.array(own)
-    res["sensor_C_noise_rel"] = float(np.sqrt(np.mean((own[:, 0] - own[:, 1]) ** 2) / 2) / own.mean())
-    res["lightgroup_render_s"] = t_groups
+        sc = scene(seed, q.sensor_samples, on=objs)
+        reads.append(SR.read_sensors(sc, room["sensors"], frame=frame, z_cam=z, groups=worker._fixture_groups(sc, room),
+                                     disc=(q.sensor_samples, 0.0), probe=(q.probe_samples, 0.0)))
+    if sel is not None:
+        res["sensor_C_noise_rel"] = rel(reads[0].row[..., 1], reads[1].row[..., 1], sel)
+        res["sensor_C_cos_noise_rel"] = rel(reads[0].cos[..., 1], reads[1].cos[..., 1], sel)
 
     # C_by_angle noise: the first sensor's fisheye, all fixtures on, two seeds
     bw, _ = S.fisheye_weights(q.fisheye_px, [float(x) for x in range(0, 91, 10)])
     s0 = room["sensors"][0]
     fis = []
     for seed in (1, 2):
-        sc = open_()
-        R.configure_cycles(sc, samples=q.fisheye_samples, max_bounces=q.max_bounces,
-                           diffuse_bounces=q.diffuse_bounces, seed=seed)
-        worker._set_state(sc, room, on=objs, sun=None)
+        sc = scene(seed, q.fisheye_samples, on=objs)
+        worker._fisheye_bounces(sc, q.to_json())
         R.fisheye_camera(sc, s0["position"], s0["direction"], q.fisheye_px)
         fis.append(bw @ R.render_passes(sc)["Combined"].astype(float).reshape(-1, 3))
     f0, f1 = fis
     big = f0[:, 1] + f1[:, 1] > 0.2 * (f0[:, 1] + f1[:, 1]).max()
-    res["angles_noise_rel"] = float(np.sqrt(np.mean(((f0 - f1)[big, 1]) ** 2) / 2) / np.mean(f0[big, 1]))
+    res["angles_noise_rel"] = rel(f0[big, 1], f1[big, 1])
 
-    # D noise: the ideal sensors at the daylight time nearest noon, two seeds
+    # D and D_cos noise at the daylight time nearest noon, two seeds
     from lightloop.farm.plan import sun_for_times
     from lightloop.farm.roomspec import load_room
 
@@ -128,27 +114,13 @@ def _noise_and_ratio(room_dir: Path, preset: str, ratio: bool) -> dict:
         sun = max(suns, key=lambda x: x["elevation_deg"])
         ds = []
         for seed in (1, 2):
-            sc = open_()
-            R.configure_cycles(sc, samples=q.daylight_sensor_samples, adaptive_threshold=q.sensor_adaptive_threshold,
-                               max_bounces=q.max_bounces, diffuse_bounces=q.diffuse_bounces,
-                               transparent_bounces=q.daylight_transparent_bounces, seed=seed)
-            worker._set_state(sc, room, on=[], sun=sun)
-            R.ortho_camera(sc, frame, z)
-            ds.append(S.disc_means(R.render_passes(sc)["Combined"].astype(float), masks))
-        d0, d1 = ds
-        res["sensor_D_noise_rel"] = float(np.sqrt(np.mean((d0 - d1) ** 2) / 2) / np.mean(d0))
-    if ratio:
-        sc = open_()
-        R.configure_cycles(sc, samples=q.sensor_samples, adaptive_threshold=0.0,
-                           max_bounces=q.max_bounces, diffuse_bounces=q.diffuse_bounces, seed=1)
-        R.clear_lightgroups(sc)
-        R.ortho_camera(sc, frame, z)
-        t0 = time.perf_counter()
-        for o in objs:  # one render per fixture (same process, persistent data: a fair best case)
-            worker._set_state(sc, room, on=[o], sun=None)
-            R.render_passes(sc)
-        res["per_fixture_renders_s"] = time.perf_counter() - t0
-        res["lightgroup_speedup"] = res["per_fixture_renders_s"] / t_groups
+            sc = scene(seed, q.daylight_sensor_samples, q.sensor_adaptive_threshold, sun=sun)
+            R.clear_lightgroups(sc)
+            ds.append(SR.read_sensors(sc, room["sensors"], frame=frame, z_cam=z, groups=None,
+                                      disc=(q.daylight_sensor_samples, q.sensor_adaptive_threshold),
+                                      probe=(q.daylight_probe_samples, q.sensor_adaptive_threshold)))
+        res["sensor_D_noise_rel"] = rel(ds[0].row, ds[1].row)
+        res["sensor_D_cos_noise_rel"] = rel(ds[0].cos, ds[1].cos)
     return res
 
 
@@ -189,7 +161,6 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--presets", default="draft,preview")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--keep", default=None, help="bake into this directory (kept) instead of a temp dir")
-    ap.add_argument("--ratio-only", action="store_true", help="skip the bakes' timing table")
     ap.add_argument("--noise-only", action="store_true",
                     help="with --keep DIR of an earlier run: only re-measure noise (no bake)")
     ap.add_argument("--estimate", default=None, metavar="PRESET",
@@ -213,15 +184,13 @@ def main(argv: list[str] | None = None) -> int:
     rows = []
     if a.noise_only:
         for preset in presets:
-            print(f"{preset}: {_noise_and_ratio(root / f'{a.room}-{preset}', preset, ratio=a.ratio_only)}")
+            print(f"{preset}: {_noise(root / f'{a.room}-{preset}', preset)}")
         return 0
     try:
-        for i, preset in enumerate(presets):
+        for preset in presets:
             wall, rep = _bake(a.room, preset, a.workers, root)
-            extra = _noise_and_ratio(root / f"{a.room}-{preset}", preset, ratio=(i == 0))
+            extra = _noise(root / f"{a.room}-{preset}", preset)
             rows.append((preset, wall, rep, extra))
-            if a.ratio_only:
-                break
     finally:
         if not a.keep:
             shutil.rmtree(root, ignore_errors=True)
@@ -234,15 +203,14 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  lightmap noise per texel (rms/mean where one fixture gives >= 10 % of its peak): "
               f"{extra['lightmap_noise_rel']:.3f}  "
               f"({extra['lightmap_bake_s']:.2f} s per bake)")
-        print(f"  ideal-sensor C noise (own fixture, rms/mean): {extra['sensor_C_noise_rel']:.4f}")
+        if "sensor_C_noise_rel" in extra:
+            print(f"  sensor rows C noise (own fixture, rms/mean): {extra['sensor_C_noise_rel']:.4f}, "
+                  f"C_cos {extra['sensor_C_cos_noise_rel']:.4f}")
         print(f"  C_by_angle noise (one sensor, bands with >= 10 % of the peak band, rms/mean): "
               f"{extra['angles_noise_rel']:.4f}")
         if "sensor_D_noise_rel" in extra:
-            print(f"  ideal-sensor D noise (noon, rms/mean): {extra['sensor_D_noise_rel']:.4f}")
-        if "lightgroup_speedup" in extra:
-            print(f"  light groups: one render for all fixtures {extra['lightgroup_render_s']:.2f} s vs "
-                  f"one render per fixture {extra['per_fixture_renders_s']:.2f} s -> "
-                  f"speed ratio {extra['lightgroup_speedup']:.1f}x")
+            print(f"  sensor rows D noise (noon, rms/mean): {extra['sensor_D_noise_rel']:.4f}, "
+                  f"D_cos {extra['sensor_D_cos_noise_rel']:.4f}")
     return 0
 
 

@@ -70,7 +70,7 @@ def main(argv: list[str] | None = None) -> int:
         sc = bpy.context.scene
         R.configure_cycles(sc, samples=samples, adaptive_threshold=thr, max_bounces=q.max_bounces,
                            diffuse_bounces=q.diffuse_bounces,
-                           transparent_bounces=q.daylight_transparent_bounces if daylight else 0,
+                           transparent_bounces=q.transparent_bounces,  # every basis (docs/farm.md)
                            seed=seed, threads=None)
         worker._set_state(sc, room, on=on, sun=sun if daylight else None)
         return sc

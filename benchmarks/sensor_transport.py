@@ -11,8 +11,10 @@ estimates: ``rms((a - b) / mean) / sqrt 2``), for
 
 * **ours**: ``farm/sensor_render.py`` as the ``sensor_c`` task runs it -- per sensor one
   render of its disc's window, one light group per fixture;
-* **ours, one render per fixture** (no light groups; ``--single`` fixtures, scaled to all):
-  the light-group speed-up at EQUAL noise is the ratio of the two;
+* **ours, one render per fixture** (no light groups; ``--single`` fixtures, scaled to all),
+  two ways: per sensor one window render per fixture, and one render of the whole floor
+  plan per fixture (the cheaper way without light groups); the light-group speed-up at
+  EQUAL noise is the ratio of the cheaper one to the light-group renders;
 * **rcontrib** (Radiance, via pyradiance) on the same room exported by
   ``farm/validation/radiance_room.py`` (the same surfaces and reflectances), each sensor's
   rays sent down onto the same disc pixels (jittered within them), one modifier per
@@ -24,9 +26,10 @@ hold the farm's panel model (a transparent emitter before a reflecting diffuser;
 ``radiance_room`` says what was measured); the comparison runs on the scene both can
 hold, the lamps as opaque emitters (Cycles without transparent bounces, Radiance
 ``light``), where the two agree. The farm's own setting (transparent bounces) is then timed
-at the same samples and reported as the ratio to that;
+at the same samples and reported as a ratio.
 
-and their ratio (target: ours no slower). Each method first runs a pilot, then the
+Printed: each method's CPU seconds per fixture basis at the target noise, and the ratio
+ours / rcontrib (target: ours no slower). Each method first runs a pilot, then the
 sample count that its pilot's noise says reaches the target, and its time is scaled by
 ``(measured noise / target)^2`` to the target exactly. Also: the daylight rows (one time)
 and the fixture rows at equal samples, windows against one render of the whole floor
@@ -119,6 +122,27 @@ class Ours:
             t0 = time.process_time()
             cols.append(self._read(sc, None, spp)[:, 0])
             cpu += time.process_time() - t0
+        return np.stack(cols, axis=1), cpu
+
+    def single_full(self, fixtures: list[int], seed: int, spp: int) -> tuple[np.ndarray, float]:
+        """(M, K) raw readings, each listed fixture alone on, each one render of the whole
+        floor plan (the same pixels as the windows), CPU seconds."""
+        from lightloop.farm import readout as S, render as R, worker
+        from lightloop.farm.photometry import radiance_to_raw
+
+        sc = self._scene(seed, [self.room["fixtures"][fixtures[0]]["object"]])
+        R.clear_lightgroups(sc)
+        sc.cycles.samples = spp
+        R.ortho_camera(sc, self.frame, self.z_cam)
+        masks = S.disc_masks(self.frame, np.array([s["position"][:2] for s in self.room["sensors"]]),
+                             np.array([s.get("disc_radius", 0.15) for s in self.room["sensors"]]))
+        cols, cpu = [], 0.0
+        for n in fixtures:
+            worker._set_state(sc, self.room, on=[self.room["fixtures"][n]["object"]], sun=None)
+            t0 = time.process_time()
+            img = R.render_passes(sc)["Combined"].astype(np.float64)
+            cpu += time.process_time() - t0
+            cols.append(radiance_to_raw(S.disc_means(img, masks))[:, 1])
         return np.stack(cols, axis=1), cpu
 
     def full_frame(self, seed: int, spp: int, sun=None, groups: bool = True) -> float:
@@ -269,6 +293,15 @@ def main(argv: list[str] | None = None) -> int:
         return r1[rows, k], r2[rows, k], (c1 + c2) / 2
 
     s = at_noise(run_single, 16, a.noise)
+
+    def run_single_full(spp):
+        r1, c1 = ours.single_full(pick, 3, spp)
+        r2, c2 = ours.single_full(pick, 4, spp)
+        rows = np.array([own_m[n] for n in pick])
+        k = np.arange(len(pick))
+        return r1[rows, k], r2[rows, k], (c1 + c2) / 2
+
+    sf = at_noise(run_single_full, 16, a.noise)
     rc = Rcontrib(room, blend, ours, work)
 
     def run_rc(rays):  # each half of a run is one estimate: it costs half the run
@@ -280,6 +313,7 @@ def main(argv: list[str] | None = None) -> int:
     _, c_opaque = ours.groups(7, g["samples"])
     ours_pf = g["cpu_at_target"] / N
     single_pf = s["cpu_at_target"] / len(pick)
+    single_full_pf = sf["cpu_at_target"] / len(pick)
     rc_pf = r["cpu_at_target"] / N
     agree = float(np.mean(g["mean"]) / np.mean(r["mean"]))
 
@@ -308,13 +342,15 @@ def main(argv: list[str] | None = None) -> int:
           f"{g['cpu']:>9.2f}{ours_pf:>26.4f}")
     print(f"  {f'ours: one render per fixture ({len(pick)} of {N})':<44}{s['samples']:>10}"
           f"{100 * s['noise']:>7.2f}%{s['cpu']:>9.2f}{single_pf:>26.4f}")
+    print(f"  {f'ours: one floor-plan render per fixture ({len(pick)})':<44}{sf['samples']:>10}"
+          f"{100 * sf['noise']:>7.2f}%{sf['cpu']:>9.2f}{single_full_pf:>26.4f}")
     print(f"  {'rcontrib (rays per sensor)':<44}{r['samples']:>10}{100 * r['noise']:>7.2f}%"
           f"{r['cpu']:>9.2f}{rc_pf:>26.4f}")
     print(f"  (samples: per pixel for ours, rays per sensor for rcontrib; CPU scaled to the target "
           f"noise by (noise/target)^2)")
     print(f"  ratio ours / rcontrib at equal noise: {ours_pf / rc_pf:.2f} (target <= 1)")
-    print(f"  light-group speed-up at equal noise (one render per fixture / light groups): "
-          f"{single_pf / ours_pf:.1f}x")
+    print(f"  light-group speed-up at equal noise (the cheaper one-render-per-fixture way / light "
+          f"groups): {min(single_pf, single_full_pf) / ours_pf:.1f}x")
     print(f"  own-fixture readings, ours / rcontrib: {agree:.4f}")
     print(f"  the farm's panel model (transparent bounces {farm_model.q.transparent_bounces}) / opaque lamps, "
           f"CPU at {g['samples']} spp: {c_model / c_opaque:.2f}")

@@ -304,8 +304,9 @@ def estimate_seconds(task: dict[str, Any]) -> float:
         return 3.0
     if k == "lightmap":
         return 1.0 + q["bake_samples"] * (px / 128.0) ** 2 * 0.03
-    if k in ("sensor_c", "sensor_d"):
-        return 1.0 + q["sensor_samples"] * 0.02
+    if k == "sensor_c":  # per sensor: a disc window (~60 px) and a probe, ~10 us a path
+        n = len(task["params"].get("sensors", ()))
+        return 1.0 + n * (0.03 + (60 * q["sensor_samples"] + q["probe_samples"]) * 1e-5)
     if k == "angles":
         return 1.0 + q["angles_chunk"] * q["fisheye_samples"] * (q["fisheye_px"] / 32.0) ** 2 * 0.005
     if k == "daylight":

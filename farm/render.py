@@ -569,7 +569,8 @@ def _camera(scene: Any, name: str) -> Any:
         ob = bpy.data.objects.new(name, cd)
         scene.collection.objects.link(ob)
     ob["lightloop_temp"] = True
-    scene.camera = ob
+    if scene.camera != ob:  # assigning scene.camera, even the same one, makes Cycles re-sync
+        scene.camera = ob  # every object (measured: 138 objects, ~45 ms a render), so only on change
     return ob
 
 

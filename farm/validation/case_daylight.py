@@ -314,7 +314,8 @@ def run(quality: str = "draft", seed: int = 0) -> CaseResult:
             res.rows.append(Row(lab + ", Radiance gendaylit", r_val, ref_e, tol, "lux",
                                 sigma=r_se / ref_e, ref_name="683 S sin(el)", tol_how=how))
         # glazing: the farm's Transparent-BSDF pane passes tau of the sun -- only when
-        # transparent bounces are allowed (the farm's daylight preset uses 4)
+        # transparent bounces are allowed (one pane needs one; every farm basis uses
+        # Quality.transparent_bounces = 8: lamps are transparent too, docs/farm.md)
         lab0 = probes[0][0]
         for tb in (4, 0):
             sc, gpl = _build_cycles(q, seed, [probes[0]], sun_state=st,

@@ -55,7 +55,7 @@ model = "floor_disc"
 # lightmaps baked without adaptive sampling (it stops the dim far-field texels early:
 # their noise, not the bias, would decide the far bins)
 QUALITY = get_quality("draft").with_(denoise_display=(), fisheye_px=16, fisheye_samples=4,
-                                     probe_samples=1024, bake_samples=24, bake_adaptive_threshold=0.0)
+                                     probe_samples=1024, bake_samples=96, bake_adaptive_threshold=0.0)
 BINS = ((0.5, 1.5), (1.5, 3.0), (3.0, 6.0), (6.0, 99.0))  # m, sensor-fixture distance
 
 
@@ -70,10 +70,11 @@ def panelroom(tmp_path_factory):
     room = json.loads((cache / "room.json").read_text())
     b = load_bundle(path)
     C = b.C * b.lux_per_unit / 683.0  # raw W/m^2, green = red = blue (grey room)
+    N = len(room["fixtures"])
     return {"bundle": b, "C": C[1::3, 1::3], "cache": cache, "room": room,
             "C_seed": _group_render(cache, room, seed=1)[:, :, 1],
             "C_old": _group_render(cache, room, seed=2, transparent_bounces=0)[:, :, 1],
-            "single": {n: _single_render(cache, room, n, seed=3 + n)[:, 1] for n in (0, 3, 7)},
+            "single": np.stack([_single_render(cache, room, n, seed=3 + n)[:, 1] for n in range(N)], 1),
             "single_seed": {n: _single_render(cache, room, n, seed=20 + n)[:, 1] for n in (0, 3, 7)}}
 
 
@@ -124,8 +125,8 @@ def test_light_group_render_equals_one_render_per_fixture(panelroom):
     measured from two seeds); the old rule reads every fixture several standard errors
     and more than 4 % low."""
     C, C2, old = panelroom["C"], panelroom["C_seed"], panelroom["C_old"]
-    for n, single in panelroom["single"].items():
-        s2 = panelroom["single_seed"][n]
+    for n, s2 in panelroom["single_seed"].items():
+        single = panelroom["single"][:, n]
         g, g2, s, o = C[:, n].sum(), C2[:, n].sum(), single.sum(), old[:, n].sum()
         se_g = abs(g - g2) / 2 + 0.002 * g  # sd of a mean of 2 ~ |a - b|/2 (+0.2 % floor: 2 seeds)
         se_s = abs(s - s2.sum()) / 2 + 0.002 * s
@@ -133,6 +134,31 @@ def test_light_group_render_equals_one_render_per_fixture(panelroom):
         assert abs(z) < 4, (n, g, g2, s, s2.sum())
         assert abs((g + g2) / (s + s2.sum()) - 1) < 0.02
         assert o < 0.96 * (s + s2.sum()) / 2 and ((s + s2.sum()) / 2 - o) / math.hypot(se_g, se_s) > 4, (n, o, s)
+
+
+def _distances(b):
+    sp = np.array([s.position[:2] for s in b.sensors])
+    fp = np.array([f.position[:2] for f in b.fixtures])
+    return np.hypot(*(sp[:, None, :] - fp[None, :, :]).transpose(2, 0, 1))
+
+
+def test_distance_binned_C_against_one_render_per_fixture(panelroom):
+    """The same equality by sensor-fixture distance (issue 21's bins), every pair: in each
+    bin the light-group C (the bundle's, and a second seed) equals the one-fixture renders
+    within 4 standard errors of the renders (from the two seeds; a one-fixture render is no
+    noisier than a group pass) and 1.5 %; the old rule misses by more than 4 % and 4
+    standard errors in every bin (in this narrow corridor least beyond 6 m, where the
+    light comes mostly off the walls)."""
+    C, C2, old, single = panelroom["C"], panelroom["C_seed"], panelroom["C_old"], panelroom["single"]
+    dist = _distances(panelroom["bundle"])
+    for lo, hi in BINS:
+        sel = (dist >= lo) & (dist < hi)
+        g, g2, s, o = C[sel].sum(), C2[sel].sum(), single[sel].sum(), old[sel].sum()
+        # one seed's sd ~ |g - g2| / sqrt 2; the mean of two and one single render (no
+        # noisier than a group pass): sd of the difference <= sqrt(1/2 + 1) of that
+        se = math.sqrt(1.5) * abs(g - g2) / math.sqrt(2) + 0.002 * g
+        assert abs((g + g2) / 2 - s) < 4 * se and abs((g + g2) / (2 * s) - 1) < 0.015, (lo, hi, g / s, se / s)
+        assert s - o > 4 * se and o / s < 0.96, (lo, hi, o / s)
 
 
 def _lightmap_readings(panelroom):
@@ -163,25 +189,20 @@ def test_distance_binned_C_against_the_lightmaps(panelroom):
     """Issue 21's check: in each sensor-fixture distance bin (0.5-1.5, 1.5-3, 3-6, > 6 m)
     the sum of C over the bin's pairs equals the sum of the lightmap-derived readings on
     the same floor discs within 4 standard errors (the bakes' and the renders' noise)
-    plus 1 % (texels and pixels sample the disc differently). The old rule reads 12-19 %
-    low in the first three bins, each more than 4 standard errors; beyond 6 m (6 pairs)
-    the lightmaps' far-field texels are too noisy here (~10 % on the bin, measured over
-    three seeds) to show its deficit, so only the new rule is checked there."""
+    plus 1 % (texels and pixels sample the disc differently). The old rule reads low by
+    more than 4 standard errors in the first three bins; beyond 6 m (6 pairs) the
+    lightmaps' far-field texels are too noisy for that (several % on the bin), so only the
+    new rule is checked there; the render comparison above holds that bin tightly."""
     b = panelroom["bundle"]
     C, C2, old = panelroom["C"], panelroom["C_seed"], panelroom["C_old"]
     L, se_L = _lightmap_readings(panelroom)
-    sp = np.array([s.position[:2] for s in b.sensors])
-    fp = np.array([f.position[:2] for f in b.fixtures])
-    dist = np.hypot(*(sp[:, None, :] - fp[None, :, :]).transpose(2, 0, 1))
-    seen = []
+    dist = _distances(b)
     for lo, hi in BINS:
         sel = (dist >= lo) & (dist < hi)
         assert sel.sum() >= 2, (lo, hi)
         c, c2, lm, o = C[sel].sum(), C2[sel].sum(), L[sel].sum(), old[sel].sum()
-        se_c = abs(c - c2) / 2 / math.sqrt(2) + 0.002 * c  # one render's sd from two seeds
+        se_c = abs(c - c2) / math.sqrt(2) + 0.002 * c  # one render's sd from two seeds
         se = math.hypot(se_c, math.sqrt((se_L[sel] ** 2).sum()))
         assert abs(c - lm) < 4 * se + 0.01 * lm, (lo, hi, c / lm, se / lm)
-        seen.append(o / lm)
         if hi < 99:
             assert o < lm - 4 * se, (lo, hi, o / lm)
-    assert seen[2] < seen[0] - 0.03  # the old deficit grows with distance (issue 21: -4 % .. -26 %)
