@@ -250,7 +250,8 @@ def stage2(spec: RoomSpec, room: dict[str, Any], q: Quality, cache: Path) -> lis
                            {"G": G, "E": E_all, "S": [{k: s[k] for k in ("position", "direction")} for s in part],
                             "edges": list(ANGLE_EDGES_DEG), "q": _q(q, *_FISH)},
                            [str(cache / "angles" / f"chunk_{c0 // chunk:03d}.npz")], cache,
-                           {"room": slim, "sensors": part, "angle_edges_deg": list(ANGLE_EDGES_DEG)}, q,
+                           {"room": slim, "sensors": part, "angle_edges_deg": list(ANGLE_EDGES_DEG),
+                            "chunk_start": c0}, q,
                            sensor_ids=[s["id"] for s in part], **common))
     views = []
     for v in room.get("views", []):

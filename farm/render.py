@@ -10,7 +10,8 @@ This is the thin bpy layer everything else in the farm (and the validation suite
 * :func:`nishita_irradiance`, :func:`nishita_table` (the Nishita sky's own horizontal
   irradiance, for its magnitude), :func:`ground_plane` (the diffuse ground outside a room)
 * :func:`ortho_camera`, :func:`fisheye_camera`, :func:`perspective_camera`
-* :func:`set_lightgroups`, :func:`clear_lightgroups`
+* :func:`set_lightgroups`, :func:`clear_lightgroups`, :func:`reseed`
+* :func:`probe_patch`, :func:`probe_camera` (the cosine probe)
 * :func:`bake_diffuse` -> (H, W, 3) float array, value = E / pi
 * :func:`render_passes` -> {"Combined": (H, W, 3), "Combined_<group>": ...}
 
@@ -629,6 +630,19 @@ def perspective_camera(scene: Any, location: Sequence[float], look_at: Sequence[
     scene.render.resolution_y = int(resolution[1])
     scene.render.resolution_percentage = 100
     return ob
+
+
+def reseed(scene: Any, base: int, *keys: int) -> None:
+    """Give the next render its own Cycles seed, derived from ``base`` (the task's seed)
+    and ``keys`` (e.g. the sensor's index). Renders of equal size with the same seed use
+    the same random numbers pixel by pixel, so small per-sensor renders would all share one
+    noise pattern: measured in conference-60 at noon, every daylight reading of a bake
+    moved together (the day's sum 10 % high with one seed). Deterministic; the seed change
+    costs no re-sync."""
+    h = int(base) & 0x7FFFFFFF
+    for k in keys:
+        h = (h * 1000003 + int(k) + 1) & 0x7FFFFFFF
+    scene.cycles.seed = h
 
 
 # ---------------------------------------------------------------------------------------

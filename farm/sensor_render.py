@@ -78,6 +78,7 @@ def read_sensors(scene: Any, sensors: Sequence[dict[str, Any]], *, frame: dict[s
     from . import render as R
 
     probe_spp = (max(1, -(-int(probe[0]) // R.PROBE_PX ** 2)), probe[1])
+    base = int(scene.cycles.seed)  # every render gets its own seed (render.reseed)
     M = len(sensors)
     G = 1 if groups is None else len(groups)
     row = np.zeros((M, G, 3))
@@ -90,6 +91,7 @@ def read_sensors(scene: Any, sensors: Sequence[dict[str, Any]], *, frame: dict[s
             continue
         win, mask = S.disc_window(frame, s["position"][:2], float(s.get("disc_radius", 0.15)))
         R.ortho_camera(scene, win, z_cam, name="lightloop_disc")
+        R.reseed(scene, base, m, 0)
         imgs, c, e = _render(scene, groups, *disc)
         w = mask.ravel().astype(float) / mask.sum()
         row[m] = radiance_to_raw(imgs.reshape(G, -1, 3).transpose(0, 2, 1) @ w)
@@ -101,6 +103,7 @@ def read_sensors(scene: Any, sensors: Sequence[dict[str, Any]], *, frame: dict[s
             if not cosine and s.get("model", "plane") == "floor_disc":
                 continue
             R.probe_camera(scene, patch, s["position"], s["direction"])
+            R.reseed(scene, base, m, 1)
             imgs, c, e = _render(scene, groups, *probe_spp)
             cos[m] = radiance_to_raw(imgs.mean(axis=(1, 2)))
             if s.get("model", "plane") != "floor_disc":
@@ -111,6 +114,7 @@ def read_sensors(scene: Any, sensors: Sequence[dict[str, Any]], *, frame: dict[s
         import bpy
 
         bpy.data.objects.remove(patch, do_unlink=True)
+        scene.cycles.seed = base
     return SensorReadings(row=row, cos=cos, combined=comb, group_sum_rel_err=err, renders=n)
 
 

@@ -337,8 +337,10 @@ def task_angles(task: dict[str, Any]) -> dict[str, Any]:
     Cb = np.zeros((B, 3 * K, 3 * N))
     E = np.zeros((3 * K, 3 * N))
     errs = []
+    base = int(scene.cycles.seed)
     for j, s in enumerate(sens):
         R.fisheye_camera(scene, s["position"], s["direction"], q["fisheye_px"])
+        R.reseed(scene, base, int(p.get("chunk_start", 0)) + j, 2)  # no noise shared between sensors
         passes = R.render_passes(scene)
         for g in names:
             if f"Combined_{g}" not in passes:
@@ -414,9 +416,12 @@ def task_daylight(task: dict[str, Any]) -> dict[str, Any]:
         _fisheye_bounces(scene, q)
         bw, _ = S.fisheye_weights(q["d_fisheye_px"], p["angle_edges_deg"])
         Db = np.zeros((bw.shape[0], 3 * len(p["sensors"])))
+        base = int(scene.cycles.seed)
         for m, s in enumerate(p["sensors"]):
             R.fisheye_camera(scene, s["position"], s["direction"], q["d_fisheye_px"])
+            R.reseed(scene, base, m, 2)  # no noise shared between sensors
             Db[:, 3 * m:3 * m + 3] = _fisheye_bins(R.render_passes(scene)["Combined"], bw)
+        scene.cycles.seed = base
         arrays["d_by_angle"] = Db
         scene.cycles.diffuse_bounces, scene.cycles.max_bounces = q["diffuse_bounces"], q["max_bounces"]
     save_npz(task["outputs"][0], **arrays)
