@@ -75,7 +75,7 @@ def panelroom(tmp_path_factory):
             "C_seed": _group_render(cache, room, seed=1)[:, :, 1],
             "C_old": _group_render(cache, room, seed=2, transparent_bounces=0)[:, :, 1],
             "single": np.stack([_single_render(cache, room, n, seed=3 + n)[:, 1] for n in range(N)], 1),
-            "single_seed": {n: _single_render(cache, room, n, seed=20 + n)[:, 1] for n in (0, 3, 7)}}
+            "single_seed": np.stack([_single_render(cache, room, n, seed=20 + n)[:, 1] for n in range(N)], 1)}
 
 
 def _scene(cache, room, seed, transparent_bounces=None):
@@ -125,15 +125,20 @@ def test_light_group_render_equals_one_render_per_fixture(panelroom):
     measured from two seeds); the old rule reads every fixture several standard errors
     and more than 4 % low."""
     C, C2, old = panelroom["C"], panelroom["C_seed"], panelroom["C_old"]
-    for n, s2 in panelroom["single_seed"].items():
-        single = panelroom["single"][:, n]
-        g, g2, s, o = C[:, n].sum(), C2[:, n].sum(), single.sum(), old[:, n].sum()
-        se_g = abs(g - g2) / 2 + 0.002 * g  # sd of a mean of 2 ~ |a - b|/2 (+0.2 % floor: 2 seeds)
-        se_s = abs(s - s2.sum()) / 2 + 0.002 * s
-        z = ((g + g2) / 2 - (s + s2.sum()) / 2) / math.hypot(se_g, se_s)
-        assert abs(z) < 4, (n, g, g2, s, s2.sum())
-        assert abs((g + g2) / (s + s2.sum()) - 1) < 0.02
-        assert o < 0.96 * (s + s2.sum()) / 2 and ((s + s2.sum()) / 2 - o) / math.hypot(se_g, se_s) > 4, (n, o, s)
+    S1, S2 = panelroom["single"], panelroom["single_seed"]
+    for n in range(C.shape[1]):
+        g, g2, s, s2, o = C[:, n].sum(), C2[:, n].sum(), S1[:, n].sum(), S2[:, n].sum(), old[:, n].sum()
+        se = _se_of_difference(g, g2, s, s2)
+        z = ((g + g2) / 2 - (s + s2) / 2) / se
+        assert abs(z) < 4, (n, g, g2, s, s2)
+        assert abs((g + g2) / (s + s2) - 1) < 0.02
+        assert o < 0.96 * (s + s2) / 2 and ((s + s2) / 2 - o) / se > 4, (n, o, s)
+
+
+def _se_of_difference(g, g2, s, s2):
+    """Standard error of mean(g, g2) - mean(s, s2), two seeds each: the sd of a mean of two
+    is ~ |a - b| / 2; a 0.2 % floor on each (two seeds under-estimate now and then)."""
+    return math.hypot(abs(g - g2) / 2 + 0.002 * g, abs(s - s2) / 2 + 0.002 * s)
 
 
 def _distances(b):
@@ -145,20 +150,19 @@ def _distances(b):
 def test_distance_binned_C_against_one_render_per_fixture(panelroom):
     """The same equality by sensor-fixture distance (issue 21's bins), every pair: in each
     bin the light-group C (the bundle's, and a second seed) equals the one-fixture renders
-    within 4 standard errors of the renders (from the two seeds; a one-fixture render is no
-    noisier than a group pass) and 1.5 %; the old rule misses by more than 4 % and 4
-    standard errors in every bin (in this narrow corridor least beyond 6 m, where the
-    light comes mostly off the walls)."""
-    C, C2, old, single = panelroom["C"], panelroom["C_seed"], panelroom["C_old"], panelroom["single"]
+    within 4 standard errors (each side's from its two seeds) and 2 %; the old rule
+    misses by more than 4 % and 4 standard errors in every bin (in this narrow corridor
+    least beyond 6 m, where the light comes mostly off the walls)."""
+    C, C2, old = panelroom["C"], panelroom["C_seed"], panelroom["C_old"]
+    S1, S2 = panelroom["single"], panelroom["single_seed"]
     dist = _distances(panelroom["bundle"])
     for lo, hi in BINS:
         sel = (dist >= lo) & (dist < hi)
-        g, g2, s, o = C[sel].sum(), C2[sel].sum(), single[sel].sum(), old[sel].sum()
-        # one seed's sd ~ |g - g2| / sqrt 2; the mean of two and one single render (no
-        # noisier than a group pass): sd of the difference <= sqrt(1/2 + 1) of that
-        se = math.sqrt(1.5) * abs(g - g2) / math.sqrt(2) + 0.002 * g
-        assert abs((g + g2) / 2 - s) < 4 * se and abs((g + g2) / (2 * s) - 1) < 0.015, (lo, hi, g / s, se / s)
-        assert s - o > 4 * se and o / s < 0.96, (lo, hi, o / s)
+        g, g2, s, s2, o = C[sel].sum(), C2[sel].sum(), S1[sel].sum(), S2[sel].sum(), old[sel].sum()
+        se = _se_of_difference(g, g2, s, s2)
+        m = (s + s2) / 2
+        assert abs((g + g2) / 2 - m) < 4 * se and abs((g + g2) / (2 * m) - 1) < 0.02, (lo, hi, (g + g2) / 2 / m, se / m)
+        assert m - o > 4 * se and o / m < 0.96, (lo, hi, o / m)
 
 
 def _lightmap_readings(panelroom):

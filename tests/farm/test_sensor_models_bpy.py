@@ -37,7 +37,7 @@ SENSORS = {  # id: (position, direction, model)
     "tilted": ((0.4, 2.4, 1.0), (0.5, -0.4, 0.6), "plane"),
     "disc_on_axis": ((1.5, 1.5, 0.76), (0, 0, 1), "floor_disc"),
 }
-QUALITY = get_quality("draft").with_(denoise_display=(), fisheye_px=64, fisheye_samples=64,
+QUALITY = get_quality("draft").with_(denoise_display=(), fisheye_px=64, fisheye_samples=256,
                                      probe_samples=8192, bake_samples=4, lightmap_px=32)
 
 
@@ -107,8 +107,8 @@ def test_floor_disc_reads_the_floor_whatever_the_sensor_faces(blackroom):
 
 def test_fisheye_cosine_sum_and_the_band_rule(blackroom):
     """The fisheye render behind C_by_angle: its per-pixel cosine sum agrees with the
-    closed form within 1 % for the 0.6 m panel and 3 % for the compact one (64 px: it
-    covers a few pixels; the probe behind C_cos: 0.5 % for both); the documented band
+    closed form within 1 % for the 0.6 m panel and 3 % for the compact one (64 px, 256
+    samples: it covers a few pixels; the probe behind C_cos: 0.5 % for both); the documented band
     rule ``sum_b <cos>_b C_by_angle[b]`` (10 deg bands) is within 10 % everywhere (8.5 %:
     the compact panel 76 deg off the eye-level sensor's axis, where the 70-80 deg band's mean cosine
     is 10 % above its cosine) but not within 0.5 % --
