@@ -213,12 +213,14 @@ def _lux(plane):
     return ours.bake_to_lux(ours.luminance(plane.values))
 
 
-def solis(el_deg: float) -> tuple[float, float]:
+def solis(el_deg: float, day_of_year: int) -> tuple[float, float]:
     """(DNI, DHI) W/m^2 of pvlib's simplified Solis clear sky (the farm's source) at this
-    case's precipitable water."""
+    case's precipitable water and the day's extraterrestrial irradiance (pvlib's Spencer
+    series with the 1367 W/m^2 constant, as the farm gives Solis: docs/farm.md)."""
     import pvlib
 
-    cs = pvlib.clearsky.simplified_solis(np.array([el_deg]), precipitable_water=W_CM)
+    i0 = float(pvlib.irradiance.get_extra_radiation(day_of_year, solar_constant=1367.0, method="spencer"))
+    cs = pvlib.clearsky.simplified_solis(np.array([el_deg]), precipitable_water=W_CM, dni_extra=i0)
     return float(np.asarray(cs["dni"])[0]), float(np.asarray(cs["dhi"])[0])
 
 
@@ -279,8 +281,8 @@ def run(quality: str = "draft", seed: int = 0) -> CaseResult:
         hh = st.time[11:16]
         s = np.asarray(st.direction)
         e_n = float(cf.lux_from_irradiance(st.strength))
-        dni, dhi = solis(st.elevation_deg)
         doy = _dt.datetime.fromisoformat(st.time).timetuple().tm_yday
+        dni, dhi = solis(st.elevation_deg, doy)
         k_b, k_d = gendaylit_efficacy(st.elevation_deg, dni, dhi, doy)
 
         # ------------------------------------------------------------ sun patch
