@@ -154,7 +154,8 @@ def assemble(spec: RoomSpec, room: dict[str, Any], tasks: list[dict[str, Any]], 
                     C=Cn, D=Dn, lux_per_unit=lux_per_unit, site=site,
                     C_by_angle=ang["C_by_angle"], D_by_angle=ang.get("D_by_angle"), angle_edges_deg=edges,
                     C_cos=ang["C_cos"], D_cos=ang["D_cos"],
-                    extra={"blend": "room.blend", "lightmaps": lightmaps, "views": views, "farm": farm})
+                    extra={"blend": "room.blend", "lightmaps": lightmaps, "views": views, "farm": farm,
+                           **({"sun": sun_list(spec, tasks)} if T else {})})
 
     out.parent.mkdir(parents=True, exist_ok=True)
     stage = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".assemble", dir=out.parent))
@@ -207,7 +208,6 @@ def _daylight_summary(spec: RoomSpec, tasks: list[dict[str, Any]], T: int) -> di
     ground = next((t["params"]["sun"].get("ground_reflectance") for t in tasks
                    if t["kind"] == "daylight"), None)
     return {"beam_efficacy": "perez-1990" if fixed is None else f"fixed {fixed} lm/W",
-            "solar_position": solar_positions(spec),
             "sky": "Nishita x sky_strength: horizontal illuminance = Perez K_d x Solis DHI",
             "precipitable_water_cm": getattr(dl, "precipitable_water_cm", None),
             "ground_reflectance": ground,
@@ -218,17 +218,26 @@ def _daylight_summary(spec: RoomSpec, tasks: list[dict[str, Any]], T: int) -> di
             "per_time": per}
 
 
-def solar_positions(spec: RoomSpec) -> list[dict[str, float]]:
-    """The sun's position at every manifest time (night included): compass azimuth
-    (clockwise from true north), apparent elevation (NREL SPA via pvlib, as the daylight
-    tasks use) and the azimuth in the room frame (clockwise from +y), in degrees."""
+def sun_list(spec: RoomSpec, tasks: list[dict[str, Any]]) -> list[dict[str, float]]:
+    """The manifest's ``"sun"``: the sun at every manifest time, night included -- compass
+    azimuth (clockwise from true north), apparent elevation (NREL SPA via pvlib, as the
+    daylight tasks use), the azimuth in the room frame (clockwise from +y), in degrees, and
+    the Sun lamp and sky strengths the daylight bases were rendered with (0 at night). The
+    add-on's ``sun.track`` reads this list first."""
     from .sun import solar_position
 
     site = spec.site
     az, el, _ = solar_position(spec.times(), site.latitude, site.longitude, site.altitude_m)
-    return [{"azimuth_deg": round(float(a), 6), "elevation_deg": round(float(e), 6),
-             "room_azimuth_deg": round((float(a) - site.north_deg) % 360.0, 6)}
-            for a, e in zip(az, el)]
+    by_id = {t["id"]: t for t in tasks}
+    out = []
+    for i, (a, e) in enumerate(zip(az, el)):
+        t = by_id.get(f"daylight.{i:03d}")
+        sun = t["params"]["sun"] if t else {}
+        out.append({"azimuth_deg": round(float(a), 6), "elevation_deg": round(float(e), 6),
+                    "room_azimuth_deg": round((float(a) - site.north_deg) % 360.0, 6),
+                    "strength": float(sun.get("strength", 0.0) or 0.0),
+                    "sky_strength": float(sun.get("sky_strength", 0.0) or 0.0)})
+    return out
 
 
 def _link(src: Path, dst: Path) -> None:
