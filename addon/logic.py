@@ -28,8 +28,11 @@ from typing import Any, Callable, Iterable, Sequence
 
 import numpy as np
 
-from ..bundle import UserError, sensor_of_fixture
-from . import presets as _presets
+from ..bundle import UserError, find_fixture, sensor_of_fixture
+from ..controller.core import Weights
+from ..scenario import paper
+from ..scenario.schedule import weights_per_step
+from ..scenario.simulate import DEFAULT_STEP_SECONDS, DEFAULT_STEPS, simulate
 
 FIXTURE_PROP = "lightloop_u"             # object custom property: the fixture's RGB command
 FIXTURE_ID_PROP = "lightloop_fixture_id" # object custom property: which bundle fixture it is
@@ -47,39 +50,45 @@ class AddonError(UserError):
 # ---------------------------------------------------------------------------------------
 @dataclass
 class RunSettings:
-    """What the panel's controls mean, independent of Blender."""
+    """What the panel's controls mean, independent of Blender (names as in ``scenario.paper``).
 
-    setpoint: tuple[float, float, float] = _presets.UNIFORM
+    ``changes`` are weight change points ``{"at_s": seconds, "alpha_E": value}``
+    (``scenario.schedule``; the panel's "Switch aE" makes at most one).
+    """
+
+    setpoint_u: tuple[float, float, float] = paper.UNIFORM_SETPOINT
     bright_fixtures: tuple[str, ...] = ()        # ids or paper numbers (Exp-3)
-    bright_setpoint: tuple[float, float, float] = (1.0, 1.0, 1.0)
-    initial_u: tuple[float, float, float] = (0.1, 0.1, 0.1)
-    alpha_uc: float = 0.0
-    alpha_ub: float = 0.0
-    alpha_e: float = 0.0
-    alpha_e_late: float | None = None            # Exp-4 schedule: alpha_E after the switch
-    switch_seconds: float = 0.0
-    iterations: int = 30
+    bright_u: tuple[float, float, float] = paper.OCCUPIED_U
+    initial_u: tuple[float, float, float] = paper.DARK_ROOM
+    alpha_Uc: float = 0.0
+    alpha_Ub: float = 0.0
+    alpha_E: float = 0.0
+    changes: tuple[dict[str, float], ...] = ()
+    iterations: int = paper.ITERATIONS
     daylight: bool = True
     step_start: int = 0
     step_end: int = -1                           # inclusive; -1 = last step
-    steps: int = 144                             # number of steps when the bundle has no times
-    step_seconds: float = 600.0                  # step length when the bundle has no times
-    energy_window: tuple[str, str] = ("08:00", "20:00")
+    steps: int = DEFAULT_STEPS                   # number of steps when the bundle has no times
+    step_seconds: float = DEFAULT_STEP_SECONDS   # step length when the bundle has no times
+    energy_window: tuple[str, str] = paper.ENERGY_WINDOW
 
     def weights(self) -> tuple[float, float, float]:
-        return (float(self.alpha_uc), float(self.alpha_ub), float(self.alpha_e))
+        return (float(self.alpha_Uc), float(self.alpha_Ub), float(self.alpha_E))
 
 
 def settings_from_preset(key: str, base: RunSettings | None = None) -> RunSettings:
     """A :class:`RunSettings` with a preset's values (other fields kept from ``base``)."""
-    p = _presets.BY_KEY[key]
+    p = paper.BY_KEY[key]
     s = dataclasses.replace(base or RunSettings())
-    s.alpha_uc, s.alpha_ub, s.alpha_e = p.alpha_uc, p.alpha_ub, p.alpha_e
-    s.daylight, s.setpoint, s.initial_u = p.daylight, p.setpoint, p.initial_u
+    s.alpha_Uc, s.alpha_Ub, s.alpha_E = p.weights
+    s.changes = tuple(dict(c) for c in p.changes)
+    s.daylight, s.setpoint_u, s.initial_u = p.daylight, p.setpoint_u, p.initial_u
     s.iterations = p.iterations
-    s.bright_fixtures, s.bright_setpoint = p.bright_fixtures, p.bright_setpoint
-    s.alpha_e_late, s.switch_seconds = p.alpha_e_late, p.switch_seconds
-    s.steps, s.step_seconds = p.steps, p.step_seconds
+    s.bright_fixtures, s.bright_u = p.bright_fixtures, p.bright_u
+    if p.steps is not None:
+        s.steps = p.steps
+    if p.step_seconds is not None:
+        s.step_seconds = p.step_seconds
     return s
 
 
@@ -88,15 +97,18 @@ def parse_fixture_list(text: str) -> tuple[str, ...]:
     return tuple(x for x in re.split(r"[\s,;]+", text or "") if x)
 
 
-def setpoint_array(fixture_ids: Sequence[str], s: RunSettings) -> np.ndarray:
-    """Per-fixture setpoint ``u_sp`` (N, 3): ``setpoint`` everywhere, ``bright_setpoint``
-    on the fixtures named in ``bright_fixtures`` (exact ids, or the paper's numbers)."""
-    sp = np.tile(np.asarray(s.setpoint, dtype=float), (len(fixture_ids), 1))
-    if s.bright_fixtures:
-        bright = set(_presets.bright_fixture_ids(list(fixture_ids), s.bright_fixtures))
-        for n, fid in enumerate(fixture_ids):
-            if fid in bright:
-                sp[n] = s.bright_setpoint
+def setpoint_array(bundle, s: RunSettings) -> np.ndarray:
+    """Per-fixture setpoint ``u_sp`` (N, 3): ``setpoint_u`` everywhere, ``bright_u`` on the
+    fixtures named in ``bright_fixtures`` (ids, or the paper's numbers: the rule of
+    ``bundle.views.find_fixture``, the same as a scenario file's ``[setpoint.fixtures]``)."""
+    sp = np.tile(np.asarray(s.setpoint_u, dtype=float), (bundle.n_fixtures, 1))
+    for key in s.bright_fixtures:
+        try:
+            sp[find_fixture(bundle, key)] = s.bright_u
+        except KeyError:
+            raise AddonError(f"bright fixtures: no fixture {key!r} in bundle {bundle.room!r} "
+                             f"(ids {', '.join(bundle.fixture_ids[:6])}...); give its id or "
+                             "number, or clear 'Bright fixtures'") from None
     return sp
 
 
@@ -138,19 +150,14 @@ def step_seconds_of(bundle, s: RunSettings) -> float:
     return float(s.step_seconds)
 
 
-def weight_schedule(s: RunSettings, a: int, n: int, step_seconds: float):
-    """Weights per step: a constant triple, or (n, 3) when alpha_E switches (Exp-4).
+def weight_schedule(s: RunSettings, a: int, n: int, step_seconds: float) -> np.ndarray:
+    """(n, 3) weights of steps ``a .. a + n - 1`` (``scenario.schedule.weights_per_step``).
 
-    Step ``i`` (absolute index ``a + i``) starts at ``t = (a + i) * step_seconds``; the late
-    alpha_E applies from the first step with ``t >= switch_seconds``.
+    Step ``a + i`` starts at ``t = (a + i) * step_seconds``: a time range keeps absolute
+    times, so a change at 30 s applies from the step starting at 30 s whatever the range.
     """
-    w = s.weights()
-    if s.alpha_e_late is None:
-        return w
     t = (a + np.arange(n)) * float(step_seconds)
-    out = np.tile(np.asarray(w, dtype=float), (n, 1))
-    out[t >= float(s.switch_seconds) - 1e-9, 2] = float(s.alpha_e_late)
-    return out
+    return weights_per_step(s.weights(), s.changes, t)
 
 
 def step_label(bundle, step: int, step_seconds: float | None = None) -> str:
@@ -190,16 +197,13 @@ class RunResult:
 
 def simulate_kwargs(bundle, s: RunSettings) -> tuple[Any, dict, int, int, float]:
     """Arguments for ``scenario.simulate.simulate``: (sub-bundle, kwargs, a, n, dt)."""
-    from ..controller.core import Weights
-
     a, b = step_range(bundle, s)
     n = b - a + 1
     dt = step_seconds_of(bundle, s)
     sub = time_slice(bundle, a, b)
-    w = weight_schedule(s, a, n, dt)
     kw: dict[str, Any] = dict(
-        setpoint_u=setpoint_array(bundle.fixture_ids, s),
-        weights=Weights(*w) if isinstance(w, tuple) else w,
+        setpoint_u=setpoint_array(bundle, s),
+        weights=weight_schedule(s, a, n, dt),
         iterations=int(s.iterations),
         initial_u=tuple(float(x) for x in s.initial_u),
         daylight=bool(s.daylight),
@@ -219,9 +223,6 @@ def run(bundle, s: RunSettings, *, with_baseline: bool = True) -> RunResult:
     for uniform setpoints it is Exp-1a. ``summary["energy"]["pct_of_baseline"]`` is
     relative to it.
     """
-    from ..controller.core import Weights
-    from ..scenario.simulate import simulate
-
     sub, kw, a, n, dt = simulate_kwargs(bundle, s)
     base_trace = base_summary = None
     if with_baseline:
@@ -239,8 +240,8 @@ def run(bundle, s: RunSettings, *, with_baseline: bool = True) -> RunResult:
 
 
 def _y_des(bundle, s: RunSettings) -> np.ndarray:
-    """The sensor setpoint ``y_des = C u_sp`` (the controller's own rule, issue 2)."""
-    u_sp = setpoint_array(bundle.fixture_ids, s).reshape(-1)
+    """The sensor setpoint ``y_des = C u_sp`` (the rule of ``scenario.simulate``)."""
+    u_sp = setpoint_array(bundle, s).reshape(-1)
     return bundle.C @ u_sp
 
 

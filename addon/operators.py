@@ -119,10 +119,7 @@ class LIGHTLOOP_OT_export_report(bpy.types.Operator):
         try:
             if not self.directory:
                 raise AddonError("choose a folder to write the report to")
-            bundle = runtime.get_bundle(scene)
-            res = runtime.result_for(scene)
-            if res is None:
-                res, _ = runtime.run_scene(scene)
+            bundle, res = runtime.bundle_and_result(scene)
             fid = runtime.selected_fixture(scene, bundle)
             files = report.write_report(bpy.path.abspath(self.directory), bundle, res,
                                         runtime.settings_of(scene), preset_key=scene.lightloop.preset,
@@ -153,10 +150,7 @@ class LIGHTLOOP_OT_save_plot(bpy.types.Operator):
 
         scene = context.scene
         try:
-            bundle = runtime.get_bundle(scene)
-            res = runtime.result_for(scene)
-            if res is None:
-                res, _ = runtime.run_scene(scene)
+            bundle, res = runtime.bundle_and_result(scene)
             path = bpy.path.abspath(self.filepath)
             if not path.lower().endswith(".png"):
                 path += ".png"
@@ -280,12 +274,4 @@ class LIGHTLOOP_OT_bake(bpy.types.Operator):
 CLASSES = (LIGHTLOOP_OT_simulate, LIGHTLOOP_OT_preview_lightmaps, LIGHTLOOP_OT_export_report,
            LIGHTLOOP_OT_save_plot, LIGHTLOOP_OT_bake)
 
-
-def register():
-    for c in CLASSES:
-        bpy.utils.register_class(c)
-
-
-def unregister():
-    for c in reversed(CLASSES):
-        bpy.utils.unregister_class(c)
+register, unregister = bpy.utils.register_classes_factory(CLASSES)

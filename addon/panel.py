@@ -65,12 +65,12 @@ class VIEW3D_PT_lightloop_controller(_Base, bpy.types.Panel):
         layout.prop(p, "preset")
         pr = presets.BY_KEY.get(p.preset)
         if pr is not None:
-            layout.label(text=f"{pr.description} (paper section {pr.section})")
+            layout.label(text=f"{pr.title} (paper section {pr.section})")
         layout.prop(p, "live_update")
         col = layout.column(align=True)
         col.label(text="Weights")
-        for name, label in (("alpha_uc", "Colour uniformity aUc"), ("alpha_ub", "Brightness uniformity aUb"),
-                            ("alpha_e", "Energy aE")):
+        for name, label in (("alpha_Uc", "Colour uniformity aUc"), ("alpha_Ub", "Brightness uniformity aUb"),
+                            ("alpha_E", "Energy aE")):
             row = col.row(align=True)
             row.prop(p, f"{name}_log", text=label, slider=True)
             row.prop(p, name, text="")
@@ -78,12 +78,12 @@ class VIEW3D_PT_lightloop_controller(_Base, bpy.types.Panel):
         row.prop(p, "use_schedule")
         sub = row.row(align=True)
         sub.enabled = p.use_schedule
-        sub.prop(p, "alpha_e_late")
+        sub.prop(p, "alpha_E_late")
         sub.prop(p, "switch_seconds")
-        layout.prop(p, "setpoint")
+        layout.prop(p, "setpoint_u")
         row = layout.row(align=True)
         row.prop(p, "bright_fixtures")
-        row.prop(p, "bright_setpoint", text="")
+        row.prop(p, "bright_u", text="")
         layout.prop(p, "initial_u")
         row = layout.row()
         row.prop(p, "daylight")
@@ -122,8 +122,8 @@ class VIEW3D_PT_lightloop_results(_Base, bpy.types.Panel):
         for line in lines:
             layout.label(text=line, icon="LIGHT")
         pr = presets.BY_KEY.get(p.preset)
-        if pr is not None and pr.paper_energy:
-            layout.label(text="Paper: " + ", ".join(f"{v:g} {k}" for k, v in pr.paper_energy.items()))
+        if pr is not None and presets.paper_figures(pr):
+            layout.label(text="Paper: " + ", ".join(presets.paper_figures(pr)))
         if p.last_warning:
             col = layout.column()
             col.alert = True
@@ -176,12 +176,4 @@ def _wrap(text: str, width: int) -> list[str]:
 
 CLASSES = (VIEW3D_PT_lightloop, VIEW3D_PT_lightloop_controller, VIEW3D_PT_lightloop_results)
 
-
-def register():
-    for c in CLASSES:
-        bpy.utils.register_class(c)
-
-
-def unregister():
-    for c in reversed(CLASSES):
-        bpy.utils.unregister_class(c)
+register, unregister = bpy.utils.register_classes_factory(CLASSES)

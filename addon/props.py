@@ -2,7 +2,8 @@
 
 Weights spanning decades have a log-scale slider (``alpha_*_log``, the base-10 exponent;
 the far left end means 0) kept in step with the exact value (``alpha_*``) by update
-callbacks. Every controller setting's update callback asks ``handlers.request_rerun``
+callbacks. Property names are those of ``scenario.paper`` and the scenario files
+(``alpha_Uc``, ``setpoint_u``, ...): Blender property identifiers may mix cases. Every controller setting's update callback asks ``handlers.request_rerun``
 to re-run the controller (debounced), so the keyframes and plots follow the sliders.
 """
 
@@ -12,9 +13,12 @@ import bpy
 from bpy.props import (BoolProperty, EnumProperty, FloatProperty, FloatVectorProperty,
                        IntProperty, PointerProperty, StringProperty)
 
+from ..scenario import paper
+from ..scenario.simulate import DEFAULT_STEP_SECONDS, DEFAULT_STEPS
 from . import logic, presets
 
 _guard = {"busy": False}
+WEIGHTS = ("alpha_Uc", "alpha_Ub", "alpha_E")
 # EnumProperty items must stay referenced while Blender uses them
 _PRESET_ITEMS = presets.enum_items()
 
@@ -36,10 +40,10 @@ def _changed(self, context):
     """Any controller setting changed by hand: leave the preset, re-run."""
     if _guard["busy"]:
         return
-    if self.preset != "CUSTOM":
+    if self.preset != presets.CUSTOM:
         _guard["busy"] = True
         try:
-            self.preset = "CUSTOM"
+            self.preset = presets.CUSTOM
         finally:
             _guard["busy"] = False
     _rerun(self, context)
@@ -54,8 +58,8 @@ def _mirror(src: str, dst: str, convert):
         _guard["busy"] = True
         try:
             setattr(self, dst, convert(getattr(self, src)))
-            if self.preset != "CUSTOM":
-                self.preset = "CUSTOM"
+            if self.preset != presets.CUSTOM:
+                self.preset = presets.CUSTOM
         finally:
             _guard["busy"] = False
         _rerun(self, context)
@@ -72,29 +76,26 @@ def _log_changed(name):
 
 def apply_preset(settings, key: str) -> None:
     """Load preset ``key`` into the PropertyGroup ``settings`` without a re-run per field."""
-    p = presets.BY_KEY[key]
+    s = logic.settings_from_preset(key)
+    switch = presets.panel_switch(presets.BY_KEY[key])
     _guard["busy"] = True
     try:
-        settings.alpha_uc, settings.alpha_ub, settings.alpha_e = p.alpha_uc, p.alpha_ub, p.alpha_e
-        for n in ("alpha_uc", "alpha_ub", "alpha_e"):
-            setattr(settings, f"{n}_log", logic.weight_to_log(getattr(settings, n)))
-        settings.daylight = p.daylight
-        settings.setpoint = p.setpoint
-        settings.initial_u = p.initial_u
-        settings.iterations = p.iterations
-        settings.bright_fixtures = ", ".join(p.bright_fixtures)
-        settings.bright_setpoint = p.bright_setpoint
-        settings.use_schedule = p.alpha_e_late is not None
-        settings.alpha_e_late = p.alpha_e_late or 0.0
-        settings.switch_seconds = p.switch_seconds
-        settings.steps = p.steps
-        settings.step_seconds = p.step_seconds
+        for n in WEIGHTS:
+            setattr(settings, n, getattr(s, n))
+            setattr(settings, f"{n}_log", logic.weight_to_log(getattr(s, n)))
+        for n in ("daylight", "setpoint_u", "initial_u", "iterations", "bright_u", "steps",
+                  "step_seconds"):
+            setattr(settings, n, getattr(s, n))
+        settings.bright_fixtures = ", ".join(s.bright_fixtures)
+        settings.use_schedule = switch is not None
+        if switch is not None:
+            settings.switch_seconds, settings.alpha_E_late = switch
     finally:
         _guard["busy"] = False
 
 
 def _preset_changed(self, context):
-    if _guard["busy"] or self.preset == "CUSTOM":
+    if _guard["busy"] or self.preset == presets.CUSTOM:
         return
     apply_preset(self, self.preset)
     _rerun(self, context)
@@ -131,6 +132,19 @@ def _denoised_changed(self, context):
         handlers._report_error(context.scene, e)
 
 
+def _weight(key, label, desc):
+    """A weight's exact value; its update callback moves the log slider."""
+    return FloatProperty(name=label, default=0.0, min=0.0, soft_max=10.0, precision=4,
+                         update=_weight_changed(key), description=desc)
+
+
+def _log_slider(key, label):
+    """A weight's log10 slider (far left = 0); its update callback sets the exact value."""
+    return FloatProperty(name=f"log10 {label}", default=logic.LOG_MIN, min=logic.LOG_MIN,
+                         max=logic.LOG_MAX, update=_log_changed(key),
+                         description=f"{label} on a log scale (far left = 0)")
+
+
 def _rgb(name, default, desc):
     return FloatVectorProperty(name=name, size=3, subtype="COLOR", min=0.0, max=1.0,
                                default=default, description=desc, update=_changed)
@@ -140,51 +154,44 @@ class LightloopSettings(bpy.types.PropertyGroup):
     bundle_path: StringProperty(
         name="Bundle", subtype="DIR_PATH", update=_rerun,
         description="Folder of a basis bundle (manifest.json + transport.npz), baked by 'lightloop bake'")
-    preset: EnumProperty(name="Preset", items=_PRESET_ITEMS, default="CUSTOM", update=_preset_changed,
+    preset: EnumProperty(name="Preset", items=_PRESET_ITEMS, default=presets.CUSTOM, update=_preset_changed,
                          description="Load the weights and setpoints of one of the paper's experiments")
-    setpoint: _rgb("Setpoint", presets.UNIFORM,
-                   "Per-fixture LED setpoint u_sp; the sensors' target is y_des = C u_sp")
+    setpoint_u: _rgb("Setpoint", paper.UNIFORM_SETPOINT,
+                     "Per-fixture LED setpoint u_sp; the sensors' target is y_des = C u_sp")
     bright_fixtures: StringProperty(
         name="Bright fixtures", default="", update=_changed,
         description="Fixtures (ids or numbers, comma separated) that get the bright setpoint "
                     "(Exp-3's pools of light)")
-    bright_setpoint: _rgb("Bright setpoint", (1.0, 1.0, 1.0), "Setpoint of the bright fixtures")
-    initial_u: _rgb("Initial state", (0.1, 0.1, 0.1), "LED command of every fixture at the first step")
+    bright_u: _rgb("Bright setpoint", paper.OCCUPIED_U, "Setpoint of the bright fixtures")
+    initial_u: _rgb("Initial state", paper.DARK_ROOM, "LED command of every fixture at the first step")
     daylight: BoolProperty(name="Daylight", default=True, update=_changed,
                            description="Include the daylight disturbance d_t of the bundle")
-    iterations: IntProperty(name="Iterations per step", default=30, min=1, soft_max=200, max=10000,
+    iterations: IntProperty(name="Iterations per step", default=paper.ITERATIONS, min=1, soft_max=200, max=10000,
                             update=_changed, description="Controller iterations between time steps")
     step_start: IntProperty(name="From step", default=0, min=0, update=_changed,
                             description="First time step (= frame) to simulate")
     step_end: IntProperty(name="To step", default=-1, min=-1, update=_changed,
                           description="Last time step (= frame) to simulate; -1 = the last")
-    steps: IntProperty(name="Steps", default=144, min=1, max=1_000_000, update=_changed,
+    steps: IntProperty(name="Steps", default=DEFAULT_STEPS, min=1, max=1_000_000, update=_changed,
                        description="Number of steps when the bundle has no daylight times")
-    step_seconds: FloatProperty(name="Step (s)", default=600.0, min=1e-3, update=_changed,
+    step_seconds: FloatProperty(name="Step (s)", default=DEFAULT_STEP_SECONDS, min=1e-3,
+                                update=_changed,
                                 description="Step length when the bundle has no daylight times")
-    alpha_uc: FloatProperty(name="aUc", default=0.0, min=0.0, soft_max=10.0, precision=4,
-                            update=_weight_changed("alpha_uc"),
-                            description="Weight of colour (chromaticity) uniformity between neighbours")
-    alpha_ub: FloatProperty(name="aUb", default=0.0, min=0.0, soft_max=10.0, precision=4,
-                            update=_weight_changed("alpha_ub"),
-                            description="Weight of brightness uniformity between neighbours")
-    alpha_e: FloatProperty(name="aE", default=0.0, min=0.0, soft_max=10.0, precision=4,
-                           update=_weight_changed("alpha_e"), description="Weight of energy use")
-    alpha_uc_log: FloatProperty(name="log10 aUc", default=logic.LOG_MIN, min=logic.LOG_MIN,
-                                max=logic.LOG_MAX, update=_log_changed("alpha_uc"),
-                                description="aUc on a log scale (far left = 0)")
-    alpha_ub_log: FloatProperty(name="log10 aUb", default=logic.LOG_MIN, min=logic.LOG_MIN,
-                                max=logic.LOG_MAX, update=_log_changed("alpha_ub"),
-                                description="aUb on a log scale (far left = 0)")
-    alpha_e_log: FloatProperty(name="log10 aE", default=logic.LOG_MIN, min=logic.LOG_MIN,
-                               max=logic.LOG_MAX, update=_log_changed("alpha_e"),
-                               description="aE on a log scale (far left = 0)")
+    alpha_Uc: _weight("alpha_Uc", "aUc", "Weight of colour (chromaticity) uniformity between neighbours")
+    alpha_Ub: _weight("alpha_Ub", "aUb", "Weight of brightness uniformity between neighbours")
+    alpha_E: _weight("alpha_E", "aE", "Weight of energy use")
+    alpha_Uc_log: _log_slider("alpha_Uc", "aUc")
+    alpha_Ub_log: _log_slider("alpha_Ub", "aUb")
+    alpha_E_log: _log_slider("alpha_E", "aE")
     use_schedule: BoolProperty(name="Switch aE", default=False, update=_changed,
                                description="Change aE at a given time (Exp-4: 0, then 0.04 after 30 s)")
-    alpha_e_late: FloatProperty(name="aE after", default=0.04, min=0.0, precision=4, update=_changed)
-    switch_seconds: FloatProperty(name="at (s)", default=30.0, min=0.0, update=_changed)
-    window_start: StringProperty(name="Energy window from", default="08:00", update=_changed)
-    window_end: StringProperty(name="to", default="20:00", update=_changed)
+    alpha_E_late: FloatProperty(name="aE after", default=presets.panel_switch(paper.EXP4)[1],
+                                min=0.0, precision=4, update=_changed)
+    switch_seconds: FloatProperty(name="at (s)", default=presets.panel_switch(paper.EXP4)[0],
+                                  min=0.0, update=_changed)
+    window_start: StringProperty(name="Energy window from", default=paper.ENERGY_WINDOW[0],
+                                 update=_changed)
+    window_end: StringProperty(name="to", default=paper.ENERGY_WINDOW[1], update=_changed)
     live_update: BoolProperty(name="Live update", default=True,
                               description="Re-run the controller whenever a setting changes")
     fixture_id: StringProperty(name="Fixture", default="", search=_fixture_search,
@@ -227,15 +234,14 @@ def preferences(context=None):
 
 
 CLASSES = (LightloopSettings, LightloopPreferences)
+_register_classes, _unregister_classes = bpy.utils.register_classes_factory(CLASSES)
 
 
 def register():
-    for c in CLASSES:
-        bpy.utils.register_class(c)
+    _register_classes()
     bpy.types.Scene.lightloop = PointerProperty(type=LightloopSettings)
 
 
 def unregister():
     del bpy.types.Scene.lightloop
-    for c in reversed(CLASSES):
-        bpy.utils.unregister_class(c)
+    _unregister_classes()

@@ -7,13 +7,13 @@ name), so undo, file reloads and renamed objects never leave dangling references
 
 from __future__ import annotations
 
-import json
 import os
 from pathlib import Path
 
 import bpy
 import numpy as np
 
+from ..bundle import json_dumps
 from ..farm.render import sized_image
 from . import logic, plotting
 from .logic import AddonError
@@ -31,6 +31,15 @@ def clear_caches() -> None:
 
 def result_for(scene) -> logic.RunResult | None:
     return _results.get(scene.name)
+
+
+def bundle_and_result(scene) -> tuple[object, logic.RunResult]:
+    """The scene's bundle and its last run, running the controller first when there is none."""
+    bundle = get_bundle(scene)
+    res = _results.get(scene.name)
+    if res is None:
+        res, _ = run_scene(scene)
+    return bundle, res
 
 
 def bundle_dir(scene) -> Path:
@@ -67,10 +76,10 @@ def get_bundle(scene):
 def settings_of(scene) -> logic.RunSettings:
     p = scene.lightloop
     return logic.RunSettings(
-        setpoint=tuple(p.setpoint), bright_fixtures=logic.parse_fixture_list(p.bright_fixtures),
-        bright_setpoint=tuple(p.bright_setpoint), initial_u=tuple(p.initial_u),
-        alpha_uc=p.alpha_uc, alpha_ub=p.alpha_ub, alpha_e=p.alpha_e,
-        alpha_e_late=p.alpha_e_late if p.use_schedule else None, switch_seconds=p.switch_seconds,
+        setpoint_u=tuple(p.setpoint_u), bright_fixtures=logic.parse_fixture_list(p.bright_fixtures),
+        bright_u=tuple(p.bright_u), initial_u=tuple(p.initial_u),
+        alpha_Uc=p.alpha_Uc, alpha_Ub=p.alpha_Ub, alpha_E=p.alpha_E,
+        changes=({"at_s": p.switch_seconds, "alpha_E": p.alpha_E_late},) if p.use_schedule else (),
         iterations=p.iterations, daylight=p.daylight, step_start=p.step_start,
         step_end=p.step_end, steps=p.steps, step_seconds=p.step_seconds,
         energy_window=(p.window_start, p.window_end))
@@ -97,7 +106,7 @@ def run_scene(scene, *, plot: bool = True):
                          "(python -m lightloop.addon.build_extension --wheels), see docs/addon.md") from None
     rep = scene_mod.apply_run(scene, bundle, res, s)
     _results[scene.name] = res
-    p.last_summary = json.dumps(_jsonable(_compact(res.summary)))
+    p.last_summary = json_dumps(_compact(res.summary), indent=None)
     p.last_warning = " | ".join(res.warnings)
     info = [f"{len(res.frames)} steps (frames {rep.frames[0]}-{rep.frames[1]})",
             f"{len(rep.matched)}/{bundle.n_fixtures} fixtures in the scene"]
@@ -118,20 +127,6 @@ def _compact(summary: dict) -> dict:
     if isinstance(conv, dict):
         out["convergence"] = {k: v for k, v in conv.items() if not isinstance(v, (list, tuple))}
     return out
-
-
-def _jsonable(x):
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return x.tolist()
-    if isinstance(x, (np.floating, np.integer)):
-        return x.item()
-    if isinstance(x, (str, int, float, bool)) or x is None:
-        return x
-    return str(x)
 
 
 def selected_fixture(scene, bundle) -> str | None:
@@ -155,8 +150,8 @@ def plot_rgba(scene, bundle, res, fixture_id: str | None = None, size=(640, 480)
 
     fid = fixture_id or selected_fixture(scene, bundle)
     pr = presets.BY_KEY.get(scene.lightloop.preset)
-    w = (scene.lightloop.alpha_uc, scene.lightloop.alpha_ub, scene.lightloop.alpha_e)
-    title = f"{pr.label}: " if pr else ""
+    w = (scene.lightloop.alpha_Uc, scene.lightloop.alpha_Ub, scene.lightloop.alpha_E)
+    title = f"{pr.name}: " if pr else ""
     title += f"aUc {w[0]:g}, aUb {w[1]:g}, aE {w[2]:g}"
     data = plotting.fixture_plot_data(bundle, res, fid, title=f"{bundle.room}, {title}")
     return plotting.render_rgba(data, *size)

@@ -78,7 +78,7 @@ def run_exp4(bundle: Bundle, out_dir: Path, *, source: str, note: str,
                                              "full_on_w": np.float64(bundle.power_w.sum())})
     truth = json.loads(Path(truth_path).read_text())
     meta = {
-        "key": "exp4", "room": X.EXP4["room"], "room_name": bundle.room, "bundle_source": source,
+        "key": X.EXP4.key, "room": X.EXP4.room, "room_name": bundle.room, "bundle_source": source,
         "bundle_note": note, "protocol": exp.to_json(), "twin_effects": list(X.EXP4_TWIN_EFFECTS),
         "seed": seed, "fixture_index": 0, "sensor_index": sensor_of_fixture(bundle, 0),
         "fixture_id": bundle.fixture_ids[0],

@@ -1,17 +1,17 @@
-"""The demo's calls into the rest of lightloop (farm, scenario, controller), in one place.
+"""The demo's plumbing: bundles in, runs out.
 
 * :func:`obtain_bundle` bakes a built-in room with the farm (or takes the bundle a caller
-  injects, as the tests do);
-* :func:`simulate` and :func:`run_batch` run the control law (``scenario.simulate`` and
-  ``controller.loop.run_batch``);
+  injects, as the tests do), :func:`resolve_fixture` finds a fixture by the paper's number;
 * :func:`write_run` saves one run: the controller's own outputs plus what the report needs
-  to recompute every number.
+  to recompute every number (:func:`save_npz`, :func:`write_meta`).
+
+The sections call the control law directly (``scenario.simulate.simulate``,
+``controller.loop.run_batch``).
 """
 
 from __future__ import annotations
 
 import io
-import json
 import os
 import time
 from pathlib import Path
@@ -19,13 +19,9 @@ from typing import Any, Callable
 
 import numpy as np
 
-from ..bundle import (Bundle, atomic_write_bytes, atomic_write_text, find_fixture,
-                      load_bundle, sensor_of_fixture)
-from ..controller.core import Weights
-from ..controller.core import energy_weights as _energy_weights
-from ..controller.loop import run_batch as _run_batch
+from ..bundle import (Bundle, atomic_write_bytes, atomic_write_text, find_fixture, json_dumps,
+                      load_bundle)
 from ..farm import bake
-from ..scenario.simulate import simulate as _simulate
 from ..scenario.spec import write_outputs
 
 
@@ -106,27 +102,6 @@ def resolve_fixture(bundle: Bundle, number: str) -> tuple[int, bool]:
         return (int(number) - 1) % bundle.n_fixtures, False
 
 
-# ---- controller runs --------------------------------------------------------------------
-def simulate(bundle: Bundle, *, setpoint_u: Any, weights: Any, daylight: bool,
-             iterations: int, initial_u: Any, **kw: Any) -> tuple[Any, dict]:
-    """``scenario.simulate.simulate`` with the weights as a tuple or an (n, 3) schedule."""
-    w = weights if isinstance(weights, np.ndarray) else Weights(*weights)
-    return _simulate(bundle, setpoint_u=setpoint_u, weights=w, iterations=iterations,
-                     initial_u=initial_u, daylight=daylight,
-                     **{k: v for k, v in kw.items() if v is not None})
-
-
-def run_batch(C_hat: np.ndarray, y_des: np.ndarray, D: np.ndarray, weights: np.ndarray, *,
-              adjacency: np.ndarray, e: np.ndarray, iterations: int, u0: np.ndarray) -> Any:
-    return _run_batch(C_hat, y_des, D, weights, adjacency=adjacency, e=e,
-                      iterations=iterations, u0=u0)
-
-
-def energy_weights(bundle: Bundle) -> np.ndarray:
-    """The controller's per-channel energy weights e (3N,) for the bundle."""
-    return np.asarray(_energy_weights(bundle.power_w, bundle.n_fixtures), dtype=float)
-
-
 # ---- saving a run -----------------------------------------------------------------------
 TRACE_FIELDS = ("u", "y", "J", "power_w", "kkt", "t_seconds")
 
@@ -162,7 +137,7 @@ def write_run(trace: Any, summary: dict, run_dir: Path, extra: dict[str, np.ndar
 
 
 def write_meta(run_dir: Path, meta: dict) -> None:
-    atomic_write_text(Path(run_dir) / "meta.json", json.dumps(_jsonable(meta), indent=1))
+    atomic_write_text(Path(run_dir) / "meta.json", json_dumps(meta))
 
 
 def save_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:
@@ -171,19 +146,5 @@ def save_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:
     atomic_write_bytes(path, buf.getvalue())
 
 
-def _jsonable(x: Any) -> Any:
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return x.tolist()
-    if isinstance(x, (np.floating, np.integer, np.bool_)):
-        return x.item()
-    if isinstance(x, Path):
-        return str(x)
-    return x
-
-
-__all__ = ["Skipped", "obtain_bundle", "resolve_fixture", "sensor_of_fixture", "simulate",
-           "run_batch", "energy_weights", "write_run", "save_npz"]
+__all__ = ["Skipped", "obtain_bundle", "resolve_fixture", "trace_arrays", "write_run",
+           "write_meta", "save_npz"]

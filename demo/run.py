@@ -109,7 +109,7 @@ class Demo:
             t0 = time.perf_counter()
             runs.run_experiment(b, e, self.runs_dir, source=src, note=note, progress=self.say)
             done += 1
-            self.say(f"  {e.key:<12s} {e.label}  ({time.perf_counter() - t0:.1f} s)")
+            self.say(f"  {e.key:<12s} {e.weights_label}  ({time.perf_counter() - t0:.1f} s)")
             self.rebuild()
         return f"{done} runs on {b.room}"
 
@@ -125,7 +125,7 @@ class Demo:
     def sec_exp4(self) -> str:
         from . import exp4
 
-        b, src, note = self.bundle(X.EXP4["room"])
+        b, src, note = self.bundle(X.EXP4.room)
         res = exp4.run_exp4(b, self.runs_dir / "exp4", source=src, note=note, progress=self.say)
         return res
 

@@ -1,10 +1,11 @@
 """Run one experiment of the series on a bundle and save everything the report needs.
 
-``run_experiment`` calls the controller (through :mod:`.pipeline`), then writes
-``out/runs/<key>/``: the controller's ``trace.npz``/``summary.json``/``trace.csv``, the demo's
-``demo.npz`` (setpoint readings, daylight per step, clock hours, adjacency, fixture power and
-layout) and ``meta.json`` (last: marks the run complete), plus the room images at 07:00 and
-14:00 made by superposition of the bundle's basis images (see :mod:`.images`).
+``run_experiment`` runs the controller (``scenario.simulate``) on one row of the paper's
+table (``scenario.paper``), then writes ``out/runs/<key>/``: the controller's
+``trace.npz``/``summary.json``/``trace.csv``, the demo's ``demo.npz`` (setpoint readings,
+daylight per step, clock hours, adjacency, fixture power and layout) and ``meta.json``
+(last: marks the run complete), plus the room images at 07:00 and 14:00 made by
+superposition of the bundle's basis images (see :mod:`.images`).
 """
 
 from __future__ import annotations
@@ -15,7 +16,10 @@ from typing import Any, Callable
 
 import numpy as np
 
-from ..bundle import Bundle, BundleError
+from ..bundle import Bundle, BundleError, sensor_of_fixture
+from ..controller.core import Weights
+from ..scenario import paper
+from ..scenario.simulate import simulate
 from . import experiments as X
 from . import images, metrics, pipeline
 
@@ -24,20 +28,15 @@ IMAGE_HOURS = (7.0, 14.0)
 
 def setpoint_of(bundle: Bundle, exp: X.Experiment) -> tuple[np.ndarray, list[str]]:
     """Per-fixture setpoint u_sp (N, 3) and notes on how the paper's fixtures were found."""
-    N = bundle.n_fixtures
+    u = np.tile(np.asarray(exp.setpoint_u, float), (bundle.n_fixtures, 1))
     notes: list[str] = []
-    if exp.setpoint == "uniform":
-        return np.tile(np.asarray(X.UNIFORM_SETPOINT, float), (N, 1)), notes
-    if exp.setpoint == "occupancy":
-        u = np.tile(np.asarray(X.AMBIENT_U, float), (N, 1))
-        for num in X.OCCUPIED_FIXTURES:
-            i, exact = pipeline.resolve_fixture(bundle, num)
-            u[i] = X.OCCUPIED_U
-            if not exact:
-                notes.append(f"paper fixture {num} is not in this bundle; used "
-                             f"{bundle.fixture_ids[i]} instead")
-        return u, notes
-    raise ValueError(f"experiment {exp.key}: unknown setpoint kind {exp.setpoint!r}")
+    for num in exp.bright_fixtures:
+        i, exact = pipeline.resolve_fixture(bundle, num)
+        u[i] = exp.bright_u
+        if not exact:
+            notes.append(f"paper fixture {num} is not in this bundle; used "
+                         f"{bundle.fixture_ids[i]} instead")
+    return u, notes
 
 
 def sun_fixture(bundle: Bundle, hour: float = 7.0) -> int | None:
@@ -63,10 +62,10 @@ def run_experiment(bundle: Bundle, exp: X.Experiment, runs_dir: Path, *, source:
     u_sp, notes = setpoint_of(bundle, exp)
     T = bundle.n_times
     steps = None if (exp.daylight or T == 0) else T
-    trace, summary = pipeline.simulate(
-        bundle, setpoint_u=u_sp, weights=exp.weights, daylight=exp.daylight,
-        iterations=X.ITERATIONS, initial_u=X.INITIAL_U, steps=steps,
-        energy_window=X.ENERGY_WINDOW)
+    trace, summary = simulate(
+        bundle, setpoint_u=u_sp, weights=Weights(*exp.weights), daylight=exp.daylight,
+        iterations=exp.iterations, initial_u=exp.initial_u, steps=steps,
+        energy_window=exp.energy_window)
     u = np.asarray(trace.u, float)
     Tn = u.shape[0]
     times = [str(t) for t in (getattr(trace, "times", None) or [])]
@@ -82,8 +81,8 @@ def run_experiment(bundle: Bundle, exp: X.Experiment, runs_dir: Path, *, source:
     for num in exp.focus:
         i, exact = pipeline.resolve_fixture(bundle, num)
         focus.append({"paper": num, "index": i, "id": bundle.fixture_ids[i], "exact": exact,
-                      "sensor_index": pipeline.sensor_of_fixture(bundle, i),
-                      "sensor_id": bundle.sensor_ids[pipeline.sensor_of_fixture(bundle, i)]})
+                      "sensor_index": sensor_of_fixture(bundle, i),
+                      "sensor_id": bundle.sensor_ids[sensor_of_fixture(bundle, i)]})
     sf = sun_fixture(bundle)
     extra = {
         "y_des": y_des, "u_sp": u_sp, "d": d, "hours": hours,
@@ -96,7 +95,7 @@ def run_experiment(bundle: Bundle, exp: X.Experiment, runs_dir: Path, *, source:
     }
     run_dir = Path(runs_dir) / exp.key
     meta: dict[str, Any] = {
-        **X.to_json(exp), "bundle_source": source, "bundle_note": note,
+        **paper.to_json(exp), "bundle_source": source, "bundle_note": note,
         "bundle_path": str(bundle.path) if bundle.path else None, "room_name": bundle.room,
         "lux_per_unit": float(bundle.lux_per_unit), "fixture_ids": bundle.fixture_ids, "sensor_ids": bundle.sensor_ids,
         "focus_resolved": focus, "notes": notes, "times": times,

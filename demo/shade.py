@@ -39,6 +39,8 @@ from typing import Any, Callable
 import numpy as np
 
 from ..bundle import Bundle
+from ..controller.core import Weights, energy_weights, solve
+from ..controller.loop import run_batch
 from . import experiments as X
 from . import metrics, pipeline
 
@@ -91,14 +93,12 @@ def run_shade(bundle: Bundle, out_dir: Path, *, source: str, note: str,
     """Run every (tau, setting) pair; save ``shade.npz`` + ``meta.json``; return the npz path."""
     if not bundle.n_times:
         raise pipeline.Skipped(f"{bundle.room} has no daylight bases: nothing to scale")
-    from ..controller.core import Weights, solve  # the controller is a hard dependency here
-
     t0 = time.perf_counter()
     W = shade_weights()
     N = bundle.n_fixtures
     u_sp = np.tile(np.asarray(X.UNIFORM_SETPOINT, float), (N, 1))
     y_des = bundle.C @ u_sp.ravel()
-    e = pipeline.energy_weights(bundle)
+    e = energy_weights(bundle.power_w, N)
     u0 = np.tile(np.asarray(X.INITIAL_U, float), N)
     hours = metrics.hours_of(bundle.times)
     steps = opt_steps(hours)
@@ -113,8 +113,8 @@ def run_shade(bundle: Bundle, out_dir: Path, *, source: str, note: str,
         progress(f"  shade: daylight {label}: {S} settings x {T} steps (one batch) + converged "
                  f"optimum at {len(steps)} steps")
         D = tau * bundle.D
-        bt = pipeline.run_batch(bundle.C, y_des, D, W, adjacency=bundle.adjacency_index, e=e,
-                                iterations=X.ITERATIONS, u0=u0)
+        bt = run_batch(bundle.C, y_des, D, W, adjacency=bundle.adjacency_index, e=e,
+                       iterations=X.ITERATIONS, u0=u0)
         U[k], Y[k] = np.asarray(bt.u), np.asarray(bt.y)
         share[k] = 100.0 * float(D[m].sum(axis=1).mean() / y_des.sum())
         for s, w in enumerate(W):

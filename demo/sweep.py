@@ -24,6 +24,9 @@ from typing import Any, Callable
 import numpy as np
 
 from ..bundle import Bundle
+from ..controller.core import energy_weights
+from ..controller.loop import run_batch
+from ..scenario.simulate import DEFAULT_STEPS
 from . import experiments as X
 from . import metrics, pipeline
 
@@ -52,12 +55,12 @@ def run_sweep(bundle: Bundle, out_dir: Path, quality: str, *, source: str, note:
     N = bundle.n_fixtures
     u_sp = np.tile(np.asarray(X.UNIFORM_SETPOINT, float), (N, 1))
     y_des = bundle.C @ u_sp.ravel()
-    D = bundle.D if bundle.n_times else np.zeros((X.EXP4_STEPS, 3 * bundle.n_sensors))
+    D = bundle.D if bundle.n_times else np.zeros((DEFAULT_STEPS, 3 * bundle.n_sensors))
     u0 = np.tile(np.asarray(X.INITIAL_U, float), N)
     progress(f"  sweep: {len(W)} weight settings x {len(D)} steps x {X.ITERATIONS} iterations "
              "(one batch)")
-    bt = pipeline.run_batch(bundle.C, y_des, D, W, adjacency=bundle.adjacency_index,
-                            e=pipeline.energy_weights(bundle), iterations=X.ITERATIONS, u0=u0)
+    bt = run_batch(bundle.C, y_des, D, W, adjacency=bundle.adjacency_index,
+                   e=energy_weights(bundle.power_w, N), iterations=X.ITERATIONS, u0=u0)
     hours = metrics.hours_of(bundle.times) if bundle.times else np.full(len(D), np.nan)
     out_dir.mkdir(parents=True, exist_ok=True)
     meta_path = out_dir / "meta.json"

@@ -3,9 +3,12 @@
 The floor above both the control law (``controller/``) and the sensor models
 (``sensor_models/``): a run needs the law, and its plant may be a calibrated bundle's
 effects or the synthetic twin, so the wiring sits here and neither of those packages
-imports the other. ``spec`` (scenario TOML files and their outputs), ``simulate`` (one run
-on a bundle), ``testbed`` (the paper's Experiment-4 protocol), ``cli`` (``lightloop
-simulate`` and ``lightloop twin``). Never imports bpy. See docs/controller.md.
+imports the other. ``paper`` (the table of the paper's experiments: the one source of
+truth for the demo's runs, the add-on's presets, the Exp-4 protocol and the shipped
+scenario files), ``spec`` (scenario TOML files and their outputs), ``schedule`` (weight
+change points -> the law's per-step weights), ``simulate`` (one run on a bundle),
+``testbed`` (the paper's Experiment-4 protocol), ``cli`` (``lightloop simulate`` and
+``lightloop twin``). Never imports bpy. See docs/controller.md and docs/architecture.md.
 """
 
 from .simulate import simulate

@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+import warnings
 
 from ..bundle import load_bundle
 from ..sensor_models.cli import effect_names, load_params
@@ -22,13 +23,13 @@ from .spec import load_scenario, run_scenario, write_outputs
 from .testbed import Exp4
 
 
-
 def add_commands(subparsers) -> None:
     p = subparsers.add_parser(
         "simulate", help="run the feedback lighting controller on a scenario file",
         description="Run the paper's projected-gradient lighting controller on the room "
                     "bundle a scenario names; write trace.npz, summary.json and trace.csv.")
-    p.add_argument("scenario", help="scenario TOML file (see docs/controller.md)")
+    p.add_argument("scenario", help="scenario TOML file (docs/controller.md); the paper's "
+                   "experiments are demo/scenarios/<key>.toml, e.g. demo/scenarios/exp1e-0.001.toml")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder (created)")
     p.add_argument("--alpha-Uc", dest="alpha_Uc", type=float, metavar="X",
                    help="weight on colour uniformity (overrides the scenario for the whole run)")
@@ -68,10 +69,17 @@ def add_commands(subparsers) -> None:
 
 
 def _simulate(args: argparse.Namespace) -> int:
-    scn = load_scenario(args.scenario)
     overrides = {"alpha_Uc": args.alpha_Uc, "alpha_Ub": args.alpha_Ub, "alpha_E": args.alpha_E,
                  "iterations": args.iterations, "bundle": args.bundle, "plant": args.plant}
-    trace, summary = run_scenario(scn, {k: v for k, v in overrides.items() if v is not None})
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", FutureWarning)
+        scn = load_scenario(args.scenario)
+        trace, summary = run_scenario(scn, {k: v for k, v in overrides.items() if v is not None})
+    for w in caught:  # an old key's spelling: one line each; anything else as Python shows it
+        if issubclass(w.category, FutureWarning):
+            print(f"lightloop simulate: note: {w.message}", file=sys.stderr)
+        else:
+            warnings.showwarning(w.message, w.category, w.filename, w.lineno)
     out = write_outputs(trace, summary, args.out)
     if not args.quiet:
         en, cv = summary["energy"], summary["convergence"]

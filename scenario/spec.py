@@ -27,10 +27,13 @@ key by key, in ``docs/controller.md``)::
     seed = 1
     [energy]
     window = ["08:00", "20:00"]
-    baseline = "exp-1a.toml"
+    baseline = "exp1a.toml"
 
 Every key is checked: an unknown key is an error naming the key and the file with the
-closest known key; a value of the wrong type names the key and the expected type.
+closest known key; a value of the wrong type names the key and the expected type. The
+add-on's old lower-case weight names (``alpha_uc``, ``alpha_ub``, ``alpha_e``) are still
+read, with a ``FutureWarning`` naming the new key. The paper's experiments ship as
+``demo/scenarios/<key>.toml``, written from ``scenario/paper.py``.
 """
 
 from __future__ import annotations
@@ -39,10 +42,10 @@ import csv
 import datetime as _dt
 import difflib
 import io
-import json
 import math
 import re
 import tomllib
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -50,13 +53,14 @@ from typing import Any
 import numpy as np
 
 from ..bundle import (Bundle, BundleError, OutputError, UserError, atomic_write_files, find_fixture,
-                      load_bundle)
+                      json_dumps, load_bundle)
 from ..controller.core import Weights
 from ..controller.energy import DEFAULT_WINDOW, parse_clock
 from ..controller.loop import Trace, seconds_from_times
+from . import paper
+from .schedule import WEIGHT_KEYS, weights_per_step
 from .simulate import DEFAULT_INITIAL, DEFAULT_SETPOINT, simulate, time_axis
 
-WEIGHT_KEYS = Weights._fields
 
 
 class ScenarioError(UserError, ValueError):
@@ -117,6 +121,28 @@ _EXPECT = {
     "nonneg": "a number >= 0", "int": "an integer", "seed": "an integer in [0, 2**63)",
     "window": "[\"HH:MM\", \"HH:MM\"] or \"all\"",
 }
+
+
+#: old spellings still read, with a FutureWarning naming the new key (the add-on's
+#: lower-case names, before one spelling was used everywhere)
+OLD_SPELLINGS = {"alpha_uc": "alpha_Uc", "alpha_ub": "alpha_Ub", "alpha_e": "alpha_E"}
+
+
+def _respell(path: Path, where: str, table: dict) -> dict:
+    """``table`` with the old spellings of its keys renamed, warning once per key."""
+    out = {}
+    for k, v in table.items():
+        new = OLD_SPELLINGS.get(k)
+        if new is not None:
+            if new in table:
+                raise _err(path, f"{where}.{k}", f"old spelling of '{where}.{new}', which is "
+                           "also given; keep only the new one")
+            warnings.warn(f"{path}: key '{where}.{k}' is the old spelling of '{where}.{new}'; "
+                          f"write '{new}' (the old name will stop working)", FutureWarning,
+                          stacklevel=3)
+            k = new
+        out[k] = v
+    return out
 
 
 def _err(path: Path, key: str, msg: str) -> ScenarioError:
@@ -184,6 +210,7 @@ def _check(path: Path, key: str, kind: str, v):
         out = []
         for i, ent in enumerate(v):
             k0 = f"{key}[{i}]"
+            ent = _respell(path, k0, ent)
             for k in ent:
                 if k not in _SCHEDULE_KEYS:
                     raise _unknown(path, k, _SCHEDULE_KEYS, prefix=f"{k0}.")
@@ -213,9 +240,12 @@ def load_scenario(path) -> Scenario:
     p = Path(path)
     if p.is_dir():
         raise ScenarioError(f"{p}: is a directory; give a scenario .toml file "
-                            "(e.g. demo/scenarios/exp-1a.toml)")
+                            "(e.g. demo/scenarios/exp1a.toml)")
     if not p.is_file():
-        raise ScenarioError(f"{p}: no such scenario file")
+        new = paper.renamed(p.stem)
+        hint = (f"; the paper's scenario files are named by their key now: "
+                f"{p.with_name(new + '.toml')}" if new and p.with_name(new + ".toml").is_file() else "")
+        raise ScenarioError(f"{p}: no such scenario file{hint}")
     try:
         raw = tomllib.loads(p.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as e:
@@ -230,6 +260,8 @@ def load_scenario(path) -> Scenario:
         if isinstance(spec, dict):
             if not isinstance(v, dict):
                 raise _err(p, k, f"expected a table [{k}], got {v!r}")
+            if k == "weights":
+                v = _respell(p, k, v)
             for kk, vv in v.items():
                 if kk not in spec:
                     raise _unknown(p, kk, list(spec), prefix=f"{k}.")
@@ -279,18 +311,17 @@ def _toy_bundle(value: str) -> Bundle | None:
 
 def open_bundle(scn: Scenario, key: str, value: str) -> Bundle:
     """Load the bundle a scenario key names: a directory (relative to the file) or
-    ``toy`` / ``toy:NXxNY`` (the analytic toy room of :mod:`.toyroom`)."""
+    ``toy`` / ``toy:NXxNY`` (the analytic toy room of ``controller.toyroom``)."""
+    return _open(value, scn.resolve(value), f"{scn.path}: key '{key}' = {value!r}")
+
+
+def _open(value: str, path: Path, where: str) -> Bundle:
+    """A toy room or the bundle at ``path``; errors start with ``where`` (file and key, or flag)."""
     try:
         toy = _toy_bundle(value)
-    except ValueError as e:
-        raise ScenarioError(f"{scn.path}: key '{key}' = {value!r}: {e}") from None
-    if toy is not None:
-        return toy
-    p = scn.resolve(value)
-    try:
-        return load_bundle(p)
-    except BundleError as e:
-        raise ScenarioError(f"{scn.path}: key '{key}' = {value!r}: {e}") from None
+        return toy if toy is not None else load_bundle(path)
+    except (ValueError, BundleError) as e:
+        raise ScenarioError(f"{where}: {e}") from None
 
 
 def _setpoint(scn: Scenario, bundle: Bundle) -> np.ndarray:
@@ -320,17 +351,16 @@ def _y_des(scn: Scenario, bundle: Bundle):
                f"(3 per sensor of {bundle.room!r}), got {len(y)}")
 
 
-def weight_schedule_for(scn: Scenario, weights: Weights, schedule: list[dict],
-                        times: list[str], t_seconds: np.ndarray) -> np.ndarray:
-    """(T, 3) weights per step: the base weights, then each schedule entry (in time order)
-    sets its weights from its time on (``at_s``: seconds from the start; ``at``: the first
-    step at or after that local clock time)."""
-    T = len(t_seconds)
-    W = np.tile(np.asarray(weights, dtype=float), (T, 1))
-    starts = []
+def change_points(scn: Scenario, schedule: list[dict], times: list[str],
+                  t_seconds: np.ndarray) -> list[dict]:
+    """The schedule's entries as ``at_s`` change points (``scenario.schedule``): ``at_s`` is
+    seconds from the start; ``at`` ("HH:MM") is the start of the first step at or after that
+    local clock time (a time no step reaches never applies)."""
+    out = []
     for i, ent in enumerate(schedule):
+        ch = {k: v for k, v in ent.items() if k in WEIGHT_KEYS}
         if "at_s" in ent:
-            s = float(ent["at_s"])
+            ch["at_s"] = float(ent["at_s"])
         else:
             if not times:
                 raise _err(scn.path, f"weights.schedule[{i}].at", "this run has no clock "
@@ -339,14 +369,9 @@ def weight_schedule_for(scn: Scenario, weights: Weights, schedule: list[dict],
             clock = parse_clock(ent["at"])
             later = [t for t, iso in enumerate(times)
                      if _dt.datetime.fromisoformat(iso).time() >= clock]
-            s = float(t_seconds[later[0]]) if later else math.inf
-        starts.append((s, i, ent))
-    for s, _, ent in sorted(starts, key=lambda x: (x[0], x[1])):
-        rows = t_seconds >= s - 1e-9 * max(1.0, abs(s))
-        for j, k in enumerate(WEIGHT_KEYS):
-            if k in ent:
-                W[rows, j] = ent[k]
-    return W
+            ch["at_s"] = float(t_seconds[later[0]]) if later else math.inf
+        out.append(ch)
+    return out
 
 
 def run_scenario(scn: Scenario, overrides: dict | None = None, *,
@@ -400,7 +425,7 @@ def run_scenario(scn: Scenario, overrides: dict | None = None, *,
     except ValueError as e:
         raise _err(scn.path, "run", str(e)) from None
     t_sec = seconds_from_times(times) if times else np.arange(n_steps) * dt
-    W = weight_schedule_for(scn, weights, schedule, times, t_sec)
+    W = weights_per_step(weights, change_points(scn, schedule, times, t_sec), t_sec)
     usp = _setpoint(scn, bundle)
     y_des = _y_des(scn, bundle)
 
@@ -441,36 +466,13 @@ def run_scenario(scn: Scenario, overrides: dict | None = None, *,
 
 
 def _open_override(value: str, flag: str) -> Bundle:
-    try:
-        toy = _toy_bundle(value)
-    except ValueError as e:
-        raise ScenarioError(f"{flag} {value}: {e}") from None
-    if toy is not None:
-        return toy
-    try:
-        return load_bundle(value)
-    except BundleError as e:
-        raise ScenarioError(f"{flag} {value}: {e}") from None
+    """The bundle a command-line flag names (relative to the current directory)."""
+    return _open(value, Path(value), f"{flag} {value}")
 
 
 # ---------------------------------------------------------------------------------------
 # outputs
 # ---------------------------------------------------------------------------------------
-def _jsonable(x):
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, (np.floating, float)):
-        v = float(x)
-        return v if math.isfinite(v) else None
-    if isinstance(x, np.integer):
-        return int(x)
-    if isinstance(x, np.ndarray):
-        return _jsonable(x.tolist())
-    return x
-
-
 def _ids(ids: list[str], n: int, prefix: str) -> list[str]:
     return list(ids) if len(ids) == n else [f"{prefix}{i}" for i in range(n)]
 
@@ -503,7 +505,7 @@ def write_outputs(trace: Trace, summary: dict, out_dir) -> Path:
     np.savez(buf, **{k: np.asarray(v) for k, v in arrays.items() if v is not None})
     try:
         atomic_write_files(out, {"trace.npz": buf.getvalue(),
-                                 "summary.json": json.dumps(_jsonable(summary), indent=1) + "\n",
+                                 "summary.json": json_dumps(summary),
                                  "trace.csv": trace_csv(trace, fids, sids)})
     except OutputError as e:
         raise ScenarioError(f"--out {out}: {e}") from None

@@ -1,10 +1,12 @@
 """The paper's testbed experiment (Experiment 4) as a reusable run, and its comparison figure.
 
-Protocol (paper section 5.4): a dark room, every fixture's setpoint u_sp = [0.3, 0.3, 0.4],
-no daylight, weights alpha_Uc = 1, alpha_Ub = 0.01 and alpha_E = 0 for the first 30 s,
-then 0.04; 144 controller frames over 60 s. The controller's model is the bundle's ideal
-transport C_hat = C and y_des = C_hat u_sp; the plant is whatever measures the room (the
-twin, a calibrated plant, or the ideal linear plant).
+Protocol: the ``exp4`` row of the table of the paper's experiments (``scenario.paper``,
+section 5.4): a dark room, every fixture's setpoint u_sp = [0.3, 0.3, 0.4], no daylight,
+weights alpha_Uc = 1, alpha_Ub = 0.01 and alpha_E = 0 for the first 30 s, then 0.04;
+144 controller frames over 60 s, one iteration (one sensor reading) per frame. The
+controller's model is the bundle's ideal transport C_hat = C and y_des = C_hat u_sp; the
+plant is whatever measures the room (the twin, a calibrated plant, or the ideal linear
+plant).
 """
 
 from __future__ import annotations
@@ -17,35 +19,38 @@ import numpy as np
 from ..bundle import atomic_write_bytes
 from ..controller.core import energy_weights
 from ..controller.loop import run
+from .paper import EXP4
+from .schedule import weights_per_step
 
 
 @dataclass
 class Exp4:
-    setpoint: tuple[float, float, float] = (0.3, 0.3, 0.4)
-    frames: int = 144
-    seconds: float = 60.0
-    switch_s: float = 30.0
-    alpha_Uc: float = 1.0
-    alpha_Ub: float = 0.01
-    alpha_E: float = 0.04
-    iterations: int = 1  # controller iterations per frame (one sensor reading each)
+    """The Experiment-4 protocol; the defaults are the paper's (``scenario.paper.EXP4``)."""
+
+    setpoint: tuple[float, float, float] = EXP4.setpoint_u
+    frames: int = EXP4.steps
+    seconds: float = EXP4.duration_s
+    switch_s: float = EXP4.changes[0]["at_s"]
+    alpha_Uc: float = EXP4.alpha_Uc
+    alpha_Ub: float = EXP4.alpha_Ub
+    alpha_E: float = EXP4.changes[0]["alpha_E"]   # from ``switch_s`` on; 0 before
+    iterations: int = EXP4.iterations              # per frame: one sensor reading each
+    initial_u: tuple[float, float, float] = EXP4.initial_u
 
     def weights(self) -> np.ndarray:
         """(frames, 3) schedule: alpha_E is 0 before ``switch_s`` and ``alpha_E`` after."""
         t = np.arange(self.frames) * self.seconds / self.frames
-        w = np.zeros((self.frames, 3))
-        w[:, 0], w[:, 1] = self.alpha_Uc, self.alpha_Ub
-        w[:, 2] = np.where(t < self.switch_s, 0.0, self.alpha_E)
-        return w
+        return weights_per_step((self.alpha_Uc, self.alpha_Ub, 0.0),
+                                [{"at_s": self.switch_s, "alpha_E": self.alpha_E}], t)
 
     @property
     def step_seconds(self) -> float:
         return self.seconds / self.frames
 
     def simulate_kwargs(self) -> dict:
-        """The same experiment as keyword arguments of ``controller.simulate.simulate``."""
+        """The same experiment as keyword arguments of ``scenario.simulate.simulate``."""
         return {"setpoint_u": self.setpoint, "weights": self.weights(), "iterations": self.iterations,
-                "initial_u": (0.0, 0.0, 0.0), "daylight": False, "steps": self.frames,
+                "initial_u": self.initial_u, "daylight": False, "steps": self.frames,
                 "step_seconds": self.step_seconds}
 
     def run(self, bundle, plant, t0: float = 0.0):
@@ -56,7 +61,8 @@ class Exp4:
     def to_json(self) -> dict:
         return {"setpoint": list(self.setpoint), "frames": self.frames, "seconds": self.seconds,
                 "switch_s": self.switch_s, "alpha_Uc": self.alpha_Uc, "alpha_Ub": self.alpha_Ub,
-                "alpha_E": self.alpha_E, "iterations": self.iterations}
+                "alpha_E": self.alpha_E, "iterations": self.iterations,
+                "initial_u": list(self.initial_u)}
 
 
 class TimeShift:
@@ -72,7 +78,7 @@ class TimeShift:
 def run_exp4(bundle, plant, exp: Exp4 | None = None, *, t0: float = 0.0, C_hat=None):
     """Run the Experiment-4 controller protocol against ``plant``; returns the controller Trace.
 
-    Same run as ``controller.simulate.simulate(bundle, plant=plant, **exp.simulate_kwargs())``
+    Same run as ``scenario.simulate.simulate(bundle, plant=plant, **exp.simulate_kwargs())``
     on a bundle without daylight times (the smart-space testbed; ``simulate`` refuses
     ``step_seconds`` where the bundle has its own clock). ``t0`` shifts the plant's clock,
     e.g. to continue a log.
@@ -84,7 +90,8 @@ def run_exp4(bundle, plant, exp: Exp4 | None = None, *, t0: float = 0.0, C_hat=N
     y_des = C_hat @ u_sp
     return run(C_hat, y_des, TimeShift(plant, t0), exp.frames,
                adjacency=bundle.adjacency_index, e=energy_weights(bundle.power_w, N),
-               weights=exp.weights(), iterations=exp.iterations, u0=np.zeros(3 * N),
+               weights=exp.weights(), iterations=exp.iterations,
+               u0=np.tile(np.asarray(exp.initial_u, float), N),
                step_seconds=exp.step_seconds, noise_std=0.0, seed=None,
                power_w=bundle.power_w)
 

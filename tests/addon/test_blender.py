@@ -1,8 +1,8 @@
 """The add-on in real bpy sessions (each a fresh subprocess running a script in scripts/).
 
-Acceptance (issue 5): the extension builds and validates with Blender's extension CLI;
+What is checked: the extension builds and validates with Blender's extension CLI;
 installs from the zip into a fresh session and enables/disables cleanly twice;
-``lightloop.simulate`` keys exactly the controller trace; changing ``alpha_ub`` re-runs;
+``lightloop.simulate`` keys exactly the controller trace; changing ``alpha_Ub`` re-runs;
 bad bundle paths give a clear report; the panel draws; the superposition material renders
 to the weighted sum of the lightmaps; undo, save/reload and frame changes work; no
 handlers are left after unregister.
@@ -133,16 +133,16 @@ def test_simulate_keys_the_trace_weights_rerun_errors_and_panel(tmp_path):
         if up and s is not None:
             assert e == pytest.approx(s, rel=1e-6)
     assert r["sun_rot_err"] < 1e-6 and r["sky_elev_err"] < 1e-6
-    # changing alpha_ub (log slider or exact value) re-ran the controller without a button
-    assert r["alpha_ub_after"] == pytest.approx(1.0)
+    # changing alpha_Ub (log slider or exact value) re-ran the controller without a button
+    assert r["alpha_Ub_after"] == pytest.approx(1.0)
     assert r["changed_by"] > 1e-3
     assert r["after_err"] < 1e-6 and r["after2_err"] < 1e-6
     assert r["log_after"] == pytest.approx(-2.0)
     assert r["preset_weights"] == [1.0, 0.0, 0.0] and r["preset_err"] < 1e-6
     assert r["summary_has_energy"]
     # the panel draws real properties and operators, and shows the energy figures
-    for prop in ("bundle_path", "alpha_uc_log", "alpha_ub", "alpha_e", "iterations", "daylight",
-                 "setpoint", "initial_u", "step_start", "step_end", "preset", "fixture_id"):
+    for prop in ("bundle_path", "alpha_Uc_log", "alpha_Ub", "alpha_E", "iterations", "daylight",
+                 "setpoint_u", "initial_u", "step_start", "step_end", "preset", "fixture_id"):
         assert prop in r["panel_props"], prop
     for op in ("lightloop.simulate", "lightloop.bake", "lightloop.preview_lightmaps",
                "lightloop.export_report"):
@@ -190,13 +190,13 @@ def test_superposition_preview_renders_the_weighted_sum(tmp_path):
 def test_undo_reload_frame_changes_and_clean_unregister(tmp_path):
     r, _ = run_script("sc_persist.py", tmp_path)
     assert r["runs_differ"] > 1e-3
-    assert r["undo_alpha_ub"] == pytest.approx(0.001) and r["undo_keys_err"] == 0.0
+    assert r["undo_alpha_Ub"] == pytest.approx(0.001) and r["undo_keys_err"] == 0.0
     assert r["sim_after_undo"] == ["FINISHED"] and r["sim_after_undo_err"] < 1e-6
-    assert r["redo_alpha_ub"] == pytest.approx(1.0) and r["redo_keys_err"] == 0.0
+    assert r["redo_alpha_Ub"] == pytest.approx(1.0) and r["redo_keys_err"] == 0.0
     for f, d in r["day"].items():
         assert d["frame"] == int(f) and d["err"] < 1e-6
     rl = r["reload"]
-    assert rl["alpha_ub"] == pytest.approx(1.0) and rl["bundle_path"].endswith("bundle")
+    assert rl["alpha_Ub"] == pytest.approx(1.0) and rl["bundle_path"].endswith("bundle")
     assert rl["preview_active"] and rl["floor_material"].startswith("Lightloop preview")
     assert rl["day_frame"] == 3 and rl["day_err"] < 1e-6
     assert rl["keys_err"] == 0.0

@@ -40,12 +40,15 @@ def test_an_object_serves_one_fixture_and_unmatched_are_listed():
 
 # ---- setpoints -----------------------------------------------------------------------
 def test_setpoint_array_uniform_and_occupancy():
-    ids = [f"LED-{i:02d}" for i in range(1, 61)]
-    s = RunSettings(setpoint=(0.04, 0.04, 0.04), bright_fixtures=("22", "27", "28", "29", "34"))
-    sp = logic.setpoint_array(ids, s)
+    b = make_toy_bundle(10, 6, n_times=1, floor_res=10)        # ids F01..F60
+    s = RunSettings(setpoint_u=(0.04, 0.04, 0.04), bright_fixtures=("22", "27", "28", "29", "F34"))
+    sp = logic.setpoint_array(b, s)
     bright = [i for i in range(60) if np.allclose(sp[i], 1.0)]
-    assert [ids[i] for i in bright] == ["LED-22", "LED-27", "LED-28", "LED-29", "LED-34"]
+    assert [b.fixture_ids[i] for i in bright] == ["F22", "F27", "F28", "F29", "F34"]
     assert np.allclose(np.delete(sp, bright, axis=0), 0.04)
+    # a fixture the room lacks is named, not silently skipped
+    with pytest.raises(logic.AddonError, match="no fixture '61'"):
+        logic.setpoint_array(b, RunSettings(bright_fixtures=("61",)))
 
 
 def test_parse_fixture_list():
@@ -77,7 +80,7 @@ def test_step_seconds_from_times(toy):
 
 
 def test_exp4_weight_schedule_switches_at_30_seconds():
-    s = logic.settings_from_preset("EXP4")
+    s = logic.settings_from_preset("exp4")
     dt = 60.0 / 144
     w = logic.weight_schedule(s, 0, 144, dt)
     assert w.shape == (144, 3)
@@ -88,8 +91,9 @@ def test_exp4_weight_schedule_switches_at_30_seconds():
     # a time range keeps absolute times: from step 100 on, everything is late
     w2 = logic.weight_schedule(s, 100, 10, dt)
     assert np.all(w2[:, 2] == 0.04)
-    # no schedule: a plain triple
-    assert logic.weight_schedule(RunSettings(alpha_e=0.1), 0, 5, 600.0) == (0.0, 0.0, 0.1)
+    # no change points: the same weights on every step
+    np.testing.assert_array_equal(logic.weight_schedule(RunSettings(alpha_E=0.1), 0, 5, 600.0),
+                                  [[0.0, 0.0, 0.1]] * 5)
 
 
 def test_hours_axis(toy):
@@ -159,37 +163,27 @@ def test_debouncer_waits_for_quiet():
 
 
 # ---- presets -----------------------------------------------------------------------------
-def test_presets_cover_the_paper_series():
-    labels = {p.label.split(" ")[0] for p in presets.PRESETS}
-    for e in ("Exp-1a", "Exp-1b", "Exp-1c", "Exp-1d", "Exp-1e", "Exp-1f", "Exp-2a", "Exp-2b",
-              "Exp-3", "Exp-4"):
-        assert e in labels
+def test_presets_are_the_rows_of_the_paper_table():
+    """The presets are the table's rows (no second transcription), keyed by the run key."""
+    from lightloop.scenario import paper
+
     keys = [k for k, _, _ in presets.enum_items()]
-    assert len(keys) == len(set(keys))
-
-
-def test_presets_agree_with_the_demo_table():
-    """Two independent transcriptions of the paper's section 5 must agree."""
-    exps = pytest.importorskip("lightloop.demo.experiments")
-    pairs = {"EXP1A": "exp1a", "EXP1B": "exp1b", "EXP1C": "exp1c", "EXP1D": "exp1d",
-             "EXP1E": "exp1e-0.001", "EXP1E_01": "exp1e-0.01", "EXP1E_1": "exp1e-0.1",
-             "EXP1E_10": "exp1e-1", "EXP1F": "exp1f", "EXP2A": "exp2a", "EXP2B": "exp2b", "EXP3": "exp3"}
-    for ours, theirs in pairs.items():
-        p, e = presets.BY_KEY[ours], exps.BY_KEY[theirs]
-        assert (p.alpha_uc, p.alpha_ub, p.alpha_e) == tuple(e.weights), ours
-        assert p.daylight == e.daylight, ours
-        assert p.room == e.room, ours
-    assert set(presets.BY_KEY["EXP3"].bright_fixtures) == set(exps.OCCUPIED_FIXTURES)
-    assert presets.BY_KEY["EXP4"].setpoint == tuple(exps.EXP4_SETPOINT)
-    assert presets.BY_KEY["EXP4"].switch_seconds == exps.EXP4_SWITCH_S
+    assert keys == [presets.CUSTOM] + [r.key for r in paper.RUNS]
+    for r in paper.RUNS:                       # every preset fits the panel's controls
+        presets.panel_switch(r)
+    assert presets.panel_switch(paper.BY_KEY["exp4"]) == (30.0, 0.04)
+    assert presets.panel_switch(paper.BY_KEY["exp1a"]) is None
 
 
 def test_settings_from_preset_loads_everything():
-    s = logic.settings_from_preset("EXP3", RunSettings(step_start=4))
+    s = logic.settings_from_preset("exp3", RunSettings(step_start=4))
     assert s.step_start == 4                   # kept from the base
     assert s.weights() == (1.0, 0.001, 0.0)
     assert s.bright_fixtures == ("22", "27", "28", "29", "34")
-    assert s.setpoint == (0.04, 0.04, 0.04)
+    assert s.setpoint_u == (0.04, 0.04, 0.04) and s.bright_u == (1.0, 1.0, 1.0)
+    e4 = logic.settings_from_preset("exp4")
+    assert (e4.steps, e4.step_seconds, e4.iterations) == (144, 60.0 / 144, 1)
+    assert e4.changes == ({"at_s": 30.0, "alpha_E": 0.04},)
 
 
 def test_energy_lines_format_the_controller_summary():
@@ -213,13 +207,13 @@ def _window_mean_power(bundle, u, times):
 
 def test_run_reports_energy_against_the_no_daylight_baseline():
     b = make_toy_bundle(3, 2, n_times=48, floor_res=20)
-    s = logic.settings_from_preset("EXP1E")
+    s = logic.settings_from_preset("exp1e-0.001")
     res = logic.run(b, s)
-    sim = pytest.importorskip("lightloop.scenario.simulate")
     from lightloop.controller.core import Weights
+    from lightloop.scenario.simulate import simulate
 
-    base, _ = sim.simulate(b, weights=Weights(1.0, 0.001, 0.0), daylight=False,
-                           setpoint_u=s.setpoint, initial_u=s.initial_u, iterations=s.iterations)
+    base, _ = simulate(b, weights=Weights(1.0, 0.001, 0.0), daylight=False,
+                           setpoint_u=s.setpoint_u, initial_u=s.initial_u, iterations=s.iterations)
     want = 100 * _window_mean_power(b, res.trace.u, b.times) / _window_mean_power(b, base.u, b.times)
     assert res.summary["energy"]["pct_of_baseline"] == pytest.approx(want, rel=1e-9)
     assert res.summary["energy"]["pct_of_baseline"] < 100   # daylight lets the lights dim
@@ -229,13 +223,13 @@ def test_run_reports_energy_against_the_no_daylight_baseline():
 
 def test_run_on_a_time_range_is_the_controller_on_that_slice():
     b = make_toy_bundle(3, 2, n_times=24, floor_res=20)
-    s = RunSettings(alpha_uc=1.0, alpha_ub=0.01, step_start=6, step_end=17)
+    s = RunSettings(alpha_Uc=1.0, alpha_Ub=0.01, step_start=6, step_end=17)
     res = logic.run(b, s, with_baseline=False)
-    sim = pytest.importorskip("lightloop.scenario.simulate")
     from lightloop.controller.core import Weights
+    from lightloop.scenario.simulate import simulate
 
     sub = logic.time_slice(b, 6, 17)
-    tr, _ = sim.simulate(sub, weights=Weights(1.0, 0.01, 0.0), setpoint_u=s.setpoint,
+    tr, _ = simulate(sub, weights=Weights(1.0, 0.01, 0.0), setpoint_u=s.setpoint_u,
                          initial_u=s.initial_u, iterations=30)
     assert res.frames.tolist() == list(range(6, 18))
     assert np.array_equal(res.trace.u, tr.u)

@@ -16,7 +16,7 @@ from lightloop.controller.toyroom import make_toy_bundle
 @pytest.fixture(scope="module")
 def run():
     b = make_toy_bundle(3, 2, n_times=24, floor_res=20)
-    s = logic.settings_from_preset("EXP1E")
+    s = logic.settings_from_preset("exp1e-0.001")
     return b, s, logic.run(b, s)
 
 
@@ -86,7 +86,7 @@ def test_png_encoder_is_standard():
 
 def test_report_files_and_numbers(run, tmp_path):
     b, s, res = run
-    files = report.write_report(tmp_path / "rep", b, res, s, preset_key="EXP1E",
+    files = report.write_report(tmp_path / "rep", b, res, s, preset_key="exp1e-0.001",
                                 plot_fixtures=["F01", "F02"])
     names = sorted(f.name for f in files)
     for n in ("trace.npz", "summary.json", "trace.csv", "settings.json", "report.md",
@@ -102,27 +102,14 @@ def test_report_files_and_numbers(run, tmp_path):
     assert f"{pct:.1f} % of baseline" in md
     assert "Exp-1e" in md and "79 % of Exp-1a" in md
     sett = json.loads((tmp_path / "rep" / "settings.json").read_text())
-    assert sett["settings"]["alpha_ub"] == 0.001 and sett["preset"] == "EXP1E"
+    assert sett["settings"]["alpha_Ub"] == 0.001 and sett["preset"] == "exp1e-0.001"
     assert not list((tmp_path / "rep").glob("*.tmp"))   # atomic writes leave no temp files
 
 
-def _controller_imports_scipy_at_top() -> list[str]:
-    """controller/*.py lines that import scipy at module level (Blender has no scipy)."""
-    from pathlib import Path
-
-    root = Path(__file__).resolve().parents[2] / "controller"
-    return [f"{f.name}: {ln.strip()}" for f in sorted(root.glob("*.py"))
-            for ln in f.read_text().splitlines() if ln.startswith(("import scipy", "from scipy"))]
-
-
-@pytest.mark.xfail(bool(_controller_imports_scipy_at_top()), strict=True,
-                   reason="controller/ imports scipy at module level ("
-                          + "; ".join(_controller_imports_scipy_at_top())
-                          + "): a plain Blender cannot run the controller until that import is "
-                            "made lazy, or the extension is built with --wheels")
 def test_addon_logic_needs_only_numpy(tmp_path):
     """Inside Blender only NumPy is guaranteed: run the add-on's controller path with
-    scipy, matplotlib, colour-science, pvlib and OpenImageIO made unimportable."""
+    scipy, matplotlib, colour-science, pvlib and OpenImageIO made unimportable (so a
+    module-level import of any of them on that path fails here)."""
     code = """
 import sys
 for name in ("scipy", "matplotlib", "colour", "pvlib", "pandas", "OpenImageIO"):
@@ -130,7 +117,7 @@ for name in ("scipy", "matplotlib", "colour", "pvlib", "pandas", "OpenImageIO"):
 from lightloop.addon import logic, plotting, sun, node_plans, presets, bakejob, report
 from lightloop.controller.toyroom import make_toy_bundle
 b = make_toy_bundle(2, 2, n_times=6, floor_res=10)
-res = logic.run(b, logic.settings_from_preset("EXP1E"))
+res = logic.run(b, logic.settings_from_preset("exp1e-0.001"))
 img = plotting.render_rgba(plotting.fixture_plot_data(b, res, "F01"), 64, 48)
 assert img.shape == (48, 64, 4)
 assert len(sun.track(b)) == 6

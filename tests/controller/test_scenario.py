@@ -33,44 +33,9 @@ def room60(tmp_path_factory):
                        tmp_path_factory.mktemp("b60") / "room60")
 
 
-# ---- the shipped experiment set ----------------------------------------------------------
-# The paper's experiments (section 5), written from its text:
-# name -> (room, aUc, aUb, aE, daylight)
-PAPER = {
-    "exp-1a": ("conference-60", 0, 0, 0, False),
-    "exp-1b": ("conference-60", 0, 0, 0.1, False),
-    "exp-1c": ("conference-60", 0, 0, 0, True),
-    "exp-1d": ("conference-60", 1, 0, 0, True),
-    "exp-1e-0.001": ("conference-60", 1, 0.001, 0, True),
-    "exp-1e-0.01": ("conference-60", 1, 0.01, 0, True),
-    "exp-1e-0.1": ("conference-60", 1, 0.1, 0, True),
-    "exp-1e-1": ("conference-60", 1, 1, 0, True),
-    "exp-1f": ("conference-60", 1, 0.001, 0.1, True),
-    "exp-2a": ("conference-16", 1, 0.001, 0, True),
-    "exp-2b": ("conference-16", 1, 0.05, 0, True),
-    "exp-3": ("conference-60", 1, 0.001, 0, True),
-    "exp-4": ("smart-space", 1, 0.01, 0, False),
-}
-
-
-@pytest.mark.parametrize("name", sorted(PAPER))
-def test_shipped_scenarios_match_the_paper(name):
-    scn = load_scenario(SCENARIOS / f"{name}.toml")
-    room, auc, aub, ae, daylight = PAPER[name]
-    assert scn.bundle == f"../../out/bundles/{room}"
-    assert tuple(scn.weights) == pytest.approx((auc, aub, ae))
-    assert scn.daylight is daylight
-    assert scn.iterations == 30
-    if name != "exp-4":
-        assert scn.setpoint_u == (0.04, 0.04, 0.04) if name == "exp-3" else scn.setpoint_u == (0.48, 0.5, 0.52)
-        assert scn.initial_u == (0.1, 0.1, 0.1)
-        assert scn.window == ("08:00", "20:00")
-    if name.startswith("exp-1") and name != "exp-1a" or name == "exp-3":
-        assert scn.baseline == "exp-1a.toml"
-
-
+# ---- the shipped experiment set (tests/scenario/test_paper.py: the files are the table) ---
 def test_exp3_pools_of_light_on_a_60_fixture_room(room60):
-    scn = load_scenario(SCENARIOS / "exp-3.toml")
+    scn = load_scenario(SCENARIOS / "exp3.toml")
     assert set(scn.setpoint_fixtures) == {"22", "27", "28", "29", "34"}
     tr, s = run_scenario(scn, {"bundle": str(room60)})
     from lightloop.bundle import load_bundle
@@ -81,11 +46,11 @@ def test_exp3_pools_of_light_on_a_60_fixture_room(room60):
         usp[n - 1] = 1.0  # the toy's ids are F01..F60 in the paper's numbering
     np.testing.assert_allclose(tr.y_des, b.C @ usp.ravel())
     assert s["energy"]["setpoint_power_w"] == pytest.approx(float(usp.ravel() @ b.power_w.ravel()))
-    assert s["scenario"]["baseline"]["name"] == "Exp-1a"
+    assert s["scenario"]["baseline"]["name"] == "Exp-3 baseline"
 
 
 def test_exp4_weight_schedule_and_seconds_time_axis(toy_dir):
-    scn = load_scenario(SCENARIOS / "exp-4.toml")
+    scn = load_scenario(SCENARIOS / "exp4.toml")
     tr, s = run_scenario(scn, {"bundle": str(toy_dir)})
     assert tr.n_steps == 144 and tr.times == []
     np.testing.assert_allclose(np.diff(tr.t_seconds), 60.0 / 144)
@@ -96,11 +61,12 @@ def test_exp4_weight_schedule_and_seconds_time_axis(toy_dir):
     np.testing.assert_array_equal(tr.weights[:, :2], [[1.0, 0.01]] * 144)
     assert s["energy"]["window"] is None and s["energy"]["n_steps_in_window"] == 144
     assert len(s["weights"]["schedule"]) == 2
-    # after the switch the energy weight lowers the power
-    assert tr.power_w[-1] < tr.power_w[71]
     # --alpha-E overrides the whole run, schedule included
     tr2, _ = run_scenario(scn, {"bundle": str(toy_dir), "alpha_E": 0.0})
     np.testing.assert_array_equal(tr2.weights[:, 2], 0.0)
+    # the two runs agree until the switch; after it the energy weight lowers the power
+    np.testing.assert_array_equal(tr.u[:72], tr2.u[:72])
+    assert tr.power_w[-1] < tr2.power_w[-1]
 
 
 def test_schedule_at_local_clock_time(tmp_path, toy_dir):
@@ -124,7 +90,8 @@ def test_fixture_keys_exact_or_paper_number():
 @pytest.mark.parametrize("text, key, expect", [
     ('bundle = "x"\n[run]\niteration = 30\n', "run.iteration", "did you mean 'run.iterations'"),
     ('bundle = "x"\n[weight]\nalpha_E = 1\n', "weight", "did you mean 'weights'"),
-    ('bundle = "x"\n[weights]\nalpha_e = 1\n', "weights.alpha_e", "did you mean 'weights.alpha_E'"),
+    ('bundle = "x"\n[weights]\nalpha_Eb = 1\n', "weights.alpha_Eb", "did you mean 'weights.alpha_E'"),
+    ('bundle = "x"\n[weights]\nalpha_e = 1\nalpha_E = 2\n', "weights.alpha_e", "keep only the new one"),
     ('bundel = "x"\n', "bundel", "did you mean 'bundle'"),
     ('bundle = "x"\n[weights]\nalpha_E = "0.1"\n', "weights.alpha_E", "expected a number >= 0"),
     ('bundle = "x"\n[weights]\nalpha_Ub = -1\n', "weights.alpha_Ub", "expected a number >= 0"),
@@ -146,6 +113,26 @@ def test_bad_scenarios_name_file_and_key(tmp_path, text, key, expect):
         load_scenario(p)
     msg = str(ei.value)
     assert str(p) in msg and f"'{key}'" in msg and expect in msg, msg
+
+
+def test_old_weight_spellings_are_read_with_a_warning_naming_the_new_key(tmp_path, toy_dir):
+    p = write(tmp_path, f'bundle = "{toy_dir}"\n[weights]\nalpha_uc = 1.0\nalpha_ub = 0.01\n'
+                        '[[weights.schedule]]\nat = "12:00"\nalpha_e = 0.5\n')
+    with pytest.warns(FutureWarning) as rec:
+        scn = load_scenario(p)
+    msgs = [str(w.message) for w in rec]
+    assert any("'weights.alpha_uc'" in m and "'weights.alpha_Uc'" in m and str(p) in m for m in msgs)
+    assert any("'weights.schedule[0].alpha_e'" in m and "alpha_E" in m for m in msgs)
+    assert tuple(scn.weights) == (1.0, 0.01, 0.0) and scn.schedule == [{"at": "12:00", "alpha_E": 0.5}]
+
+
+def test_simulate_prints_the_old_spelling_note_on_one_line(tmp_path, toy_dir, capsys):
+    from lightloop.cli import main
+
+    p = write(tmp_path, f'bundle = "{toy_dir}"\n[weights]\nalpha_ub = 0.01\n[run]\niterations = 2\n')
+    assert main(["simulate", str(p), "--out", str(tmp_path / "o"), "-q"]) == 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "note:" in err[0] and "'weights.alpha_Ub'" in err[0], err
 
 
 def test_not_toml_and_missing_file(tmp_path):

@@ -88,43 +88,51 @@ def test_pareto_mask_against_brute_force():
     assert metrics.pareto_mask(P2).tolist() == [False] * 40 + [True]
 
 
-def test_paper_table(tmp_path):
+def test_demo_sections_come_from_the_paper_table():
+    """The demo runs the table's rows of Experiments 1-3, grouped by experiment, plus its own
+    parts; ``--only`` keeps the demo's order."""
     from lightloop.demo import experiments as X
+    from lightloop.scenario import paper
 
-    e = X.BY_KEY
-    assert [e[f"exp1e-{w}"].paper["pct_baseline"] for w in ("0.001", "0.01", "0.1", "1")] == [79, 83, 84, 85]
-    assert e["exp1b"].paper["pct_baseline"] == 78 and e["exp1f"].paper == {"pct_baseline": 63, "pct_full": 31}
-    assert e["exp1e-0.001"].paper["pct_full"] == 39
-    assert (e["exp2a"].paper["pct_baseline"], e["exp2b"].paper["pct_baseline"]) == (50, 55)
-    assert e["exp3"].paper == {"pct_baseline": 82, "pct_other": 19, "pct_full": 9}
-    assert e["exp2b"].weights == (1.0, 0.05, 0.0) and e["exp1f"].weights == (1.0, 0.001, 0.1)
+    assert [e.key for e in X.EXPERIMENTS] == [r.key for r in paper.RUNS if r.group != "exp4"]
+    assert X.EXP4 is paper.BY_KEY["exp4"]
+    for g in ("exp1", "exp2", "exp3"):
+        keys = [e.key for e in X.experiments_in(g)]
+        assert set(keys) >= {r.key for r in paper.runs_in(g)}
+        needed = {r.baseline for r in paper.runs_in(g)} | {r.other_baseline for r in paper.runs_in(g)}
+        assert needed - {None} <= set(keys)            # every baseline runs in its section
+    assert set(X.SECTIONS) == set(paper.GROUPS) | {"video", "sweep", "shade"}
     assert X.parse_only("video,exp1") == ("exp1", "video")
     with pytest.raises(ValueError, match="exp7"):
         X.parse_only("exp7")
 
 
-def test_scenario_files_agree_with_the_table():
-    """Where demo/scenarios/*.toml exist, their weights equal the demo's experiment table."""
-    import tomllib
-    from pathlib import Path
+@pytest.fixture(scope="module")
+def room60(tmp_path_factory):
+    """60 panels with ids F01..F60 (the paper's numbering), six daylight times."""
+    from lightloop.bundle import save_bundle
+    from lightloop.controller.toyroom import make_toy_bundle
 
+    return save_bundle(make_toy_bundle(10, 6, n_times=6, floor_res=10),
+                       tmp_path_factory.mktemp("r60") / "room60")
+
+
+@pytest.mark.parametrize("key", ["exp1b", "exp1e-0.001", "exp3"])
+def test_a_demo_run_is_lightloop_simulate_of_its_scenario_file(key, room60, tmp_path):
+    """The demo's run of a table row and ``lightloop simulate demo/scenarios/<key>.toml`` on
+    the same bundle are the same experiment: the same commands and readings at every step."""
+    from lightloop.bundle import load_bundle
     from lightloop.demo import experiments as X
+    from lightloop.demo import runs
+    from lightloop.scenario import paper
+    from lightloop.scenario.spec import load_scenario, run_scenario
 
-    d = Path(X.__file__).parent / "scenarios"
-    files = sorted(d.glob("*.toml")) if d.is_dir() else []
-    if not files:
-        pytest.skip("no scenario files shipped yet (demo/scenarios/*.toml)")
-    checked = 0
-    for f in files:
-        scn = tomllib.loads(f.read_text())
-        key = f.stem.lower().replace("_", "-").replace("exp-", "exp")
-        cand = [k for k in X.BY_KEY if k.replace("-", "") == key.replace("-", "")]
-        w = scn.get("weights", {})
-        if not cand or not {"alpha_Uc", "alpha_Ub", "alpha_E"} <= set(w):
-            continue
-        assert X.BY_KEY[cand[0]].weights == (w["alpha_Uc"], w["alpha_Ub"], w["alpha_E"]), f.name
-        checked += 1
-    assert checked or pytest.skip("no scenario file maps onto a demo experiment")
+    r = runs.run_experiment(load_bundle(room60), X.BY_KEY[key], tmp_path, source="injected",
+                            note="", progress=lambda s: None, make_images=False)
+    assert r.meta["notes"] == []                        # the paper's fixtures were all found
+    tr, _ = run_scenario(load_scenario(paper.SCENARIO_DIR / f"{key}.toml"), {"bundle": str(room60)})
+    np.testing.assert_array_equal(r.trace["u"], tr.u)
+    np.testing.assert_array_equal(r.trace["y"], tr.y)
 
 
 def test_room_images_use_the_denoised_display_copies_when_the_bake_made_them(toy_bundles, tmp_path):

@@ -201,13 +201,13 @@ def test_report_command_without_runs(tmp_path):
 def test_a_failing_section_is_marked_failed_and_the_demo_goes_on(tmp_path, monkeypatch, toy_bundles):
     """A section that raises is reported as failed (with the error) on the page and in the
     terminal; the sections after it still run."""
-    from lightloop.demo import pipeline
+    from lightloop.demo import runs
     from lightloop.demo.run import run_demo
 
     def broken(*a, **k):
         raise RuntimeError("the law diverged (injected)")
 
-    monkeypatch.setattr(pipeline, "simulate", broken)
+    monkeypatch.setattr(runs, "simulate", broken)
     lines: list[str] = []
     res = run_demo(tmp_path / "out", "draft", "exp1,sweep", bundles=dict(toy_bundles),
                    progress=lines.append)

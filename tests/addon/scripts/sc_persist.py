@@ -14,7 +14,7 @@ out = kit.env_dir()
 res = {}
 path, maps = kit.make_bundle(out / "data", seed=5)
 bundle, scene, p = kit.open_session(path)
-p.alpha_uc, p.alpha_ub = 1.0, 0.001
+p.alpha_Uc, p.alpha_Ub = 1.0, 0.001
 bpy.ops.lightloop.simulate()
 bpy.ops.lightloop.preview_lightmaps()
 frames = range(bundle.n_times)
@@ -30,7 +30,7 @@ def day_pixels():
 
 k0 = keys()
 bpy.ops.ed.undo_push(message="run 1")
-p.alpha_ub = 1.0
+p.alpha_Ub = 1.0
 bpy.ops.lightloop.simulate()
 bpy.ops.ed.undo_push(message="run 2")
 k1 = keys()
@@ -38,13 +38,13 @@ res["runs_differ"] = float(np.abs(k1 - k0).max())
 bpy.ops.ed.undo()
 scene = bpy.context.scene
 p = scene.lightloop
-res["undo_alpha_ub"] = p.alpha_ub
+res["undo_alpha_Ub"] = p.alpha_Ub
 res["undo_keys_err"] = float(np.abs(keys() - k0).max())
 res["sim_after_undo"] = sorted(bpy.ops.lightloop.simulate())
 res["sim_after_undo_err"] = float(np.abs(keys() - k0).max())
 bpy.ops.ed.redo()
 scene = bpy.context.scene
-res["redo_alpha_ub"] = scene.lightloop.alpha_ub
+res["redo_alpha_Ub"] = scene.lightloop.alpha_Ub
 res["redo_keys_err"] = float(np.abs(keys() - k1).max())
 
 # frame changes swap the daylight basis of the preview
@@ -63,7 +63,7 @@ bpy.ops.wm.save_as_mainfile(filepath=str(blend))
 bpy.ops.wm.open_mainfile(filepath=str(blend))
 scene = bpy.context.scene
 p = scene.lightloop
-res["reload"] = {"bundle_path": p.bundle_path, "alpha_ub": p.alpha_ub,
+res["reload"] = {"bundle_path": p.bundle_path, "alpha_Ub": p.alpha_Ub,
                  "preview_active": p.preview_active,
                  "floor_material": scene.objects["Floor"].material_slots[0].material.name}
 px, frame = day_pixels()

@@ -22,7 +22,7 @@ out = kit.env_dir()
 res = {}
 path, maps = kit.make_bundle(out / "data", seed=3)
 bundle, scene, p = kit.open_session(path)
-p.alpha_uc, p.alpha_ub = 1.0, 0.01
+p.alpha_Uc, p.alpha_Ub = 1.0, 0.01
 floor = scene.objects["Floor"]
 orig_mat = floor.material_slots[0].material.name
 res["preview"] = sorted(bpy.ops.lightloop.preview_lightmaps())   # runs the controller first

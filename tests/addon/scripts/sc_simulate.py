@@ -22,7 +22,7 @@ out = kit.env_dir()
 res = {}
 path, _ = kit.make_bundle(out / "data")
 bundle, scene, p = kit.open_session(path)
-p.alpha_uc, p.alpha_ub, p.alpha_e = 1.0, 0.001, 0.0
+p.alpha_Uc, p.alpha_Ub, p.alpha_E = 1.0, 0.001, 0.0
 p.iterations = 30
 scene["lightloop_u_OLD"] = [1.0, 1.0, 1.0]          # left from a bundle with other fixtures
 scene.keyframe_insert('["lightloop_u_OLD"]', frame=1)
@@ -33,8 +33,8 @@ res["stale_keys_left"] = [fc.data_path for fc in scene.animation_data.action.fcu
 frames = list(range(bundle.n_times))
 
 
-def direct(alpha_ub):
-    tr, _ = simulate(bundle, setpoint_u=(0.48, 0.5, 0.52), weights=Weights(1.0, alpha_ub, 0.0),
+def direct(alpha_Ub):
+    tr, _ = simulate(bundle, setpoint_u=(0.48, 0.5, 0.52), weights=Weights(1.0, alpha_Ub, 0.0),
                      iterations=30, initial_u=(0.1, 0.1, 0.1), daylight=True)
     return tr
 
@@ -100,21 +100,21 @@ sky = scene.world.node_tree.nodes["Sky Texture"]
 scene.frame_set(3)
 res["sky_elev_err"] = abs(sky.sun_elevation - np.radians(track[3].elevation_deg))
 
-# ---- changing alpha_ub re-runs (live update; background mode runs at once) --------------
+# ---- changing alpha_Ub re-runs (live update; background mode runs at once) --------------
 p.live_update = True
 before = keyed("F02")
-p.alpha_ub_log = 0.0          # the log slider: 10^0 = 1
-res["alpha_ub_after"] = p.alpha_ub
+p.alpha_Ub_log = 0.0          # the log slider: 10^0 = 1
+res["alpha_Ub_after"] = p.alpha_Ub
 after = keyed("F02")
 tr1 = direct(1.0)
 res["changed_by"] = float(np.abs(after - before).max())
 res["after_err"] = float(np.abs(after - tr1.u[:, 3:6]).max())
-p.alpha_ub = 0.01             # the exact value field also re-runs, and moves the slider
-res["log_after"] = p.alpha_ub_log
+p.alpha_Ub = 0.01             # the exact value field also re-runs, and moves the slider
+res["log_after"] = p.alpha_Ub_log
 res["after2_err"] = float(np.abs(keyed("F02") - direct(0.01).u[:, 3:6]).max())
 # a preset loads its weights and re-runs once
-p.preset = "EXP1D"
-res["preset_weights"] = [p.alpha_uc, p.alpha_ub, p.alpha_e]
+p.preset = "exp1d"
+res["preset_weights"] = [p.alpha_Uc, p.alpha_Ub, p.alpha_E]
 res["preset_err"] = float(np.abs(keyed("F02") - direct(0.0).u[:, 3:6]).max())
 res["summary_has_energy"] = "pct_of_baseline" in p.last_summary
 
@@ -177,7 +177,7 @@ scene.frame_set(2)
 log = []
 panel.VIEW3D_PT_lightloop_results.draw(SimpleNamespace(layout=Rec(log)), bpy.context)
 res["value_labels"] = [n for k, n in log if k == "label" and ("LED input" in n or "reads" in n)]
-tr_now = direct(p.alpha_ub)
+tr_now = direct(p.alpha_Ub)
 res["want_u_f2"] = [round(float(x), 3) for x in tr_now.u[2, 6:9]]
 res["want_y_f2"] = [round(float(x), 3) for x in tr_now.y[2, 6:9]]
 
