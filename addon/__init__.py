@@ -3,8 +3,8 @@
 Layout (docs/addon.md):
 
 * bpy-free logic, tested with plain pytest: ``logic`` (settings -> controller run ->
-  per-frame values, fixture matching), ``presets`` (the paper's experiments), ``plans``
-  (node-tree plans for the superposition preview), ``plotting``, ``sun``, ``bakejob``
+  per-frame values, fixture matching), ``presets`` (the rows of ``scenario.paper``, the
+  paper's experiments), ``node_plans`` (node-tree plans for the superposition preview), ``plotting``, ``sun``, ``bakejob``
   (the background farm process), ``report``, ``build_extension`` (the extension zip);
 * thin bpy layers: ``props`` (``scene.lightloop``), ``runtime`` (run + apply to the scene),
   ``scene`` (keyframes, materials, sun/sky), ``preview`` (the superposition material),
@@ -13,14 +13,15 @@ Layout (docs/addon.md):
 Importing this package does not import bpy; :func:`register` does.
 """
 
-_MODULES = ("props", "operators", "panel", "handlers")
 _state = {"registered": False}
 
 
 def _mods():
-    import importlib
+    """The bpy modules, in registration order (imported here: importing the package must not
+    import bpy)."""
+    from . import handlers, operators, panel, props
 
-    return [importlib.import_module(f".{m}", __name__) for m in _MODULES]
+    return [props, operators, panel, handlers]
 
 
 def register():

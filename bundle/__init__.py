@@ -4,7 +4,8 @@ The ground floor of lightloop: it imports nothing else of ours, and everything e
 import it. ``format`` (Bundle, Fixture, Sensor, load, save, validate), ``atomic`` (files
 written as sets, never half-written), ``lightmaps`` (the EXR images), ``views`` (what is
 shown and how people name fixtures), ``errors`` (the one user-facing error class),
-``jsonio`` (NumPy values to JSON, for every summary and record file).
+``jsonio`` (NumPy values to JSON for every summary and record file, user TOML
+files read with clear errors).
 The format is specified in docs/bundle.md.
 """
 
@@ -14,7 +15,7 @@ from .errors import UserError
 from .format import (CHANNELS, FORMAT, LIGHTMAPS, MANIFEST, TRANSPORT, VERSION, Bundle,
                      BundleError, Fixture, Sensor, load_bundle, normalise, save_bundle)
 from .jsonio import dumps as json_dumps
-from .jsonio import jsonable
+from .jsonio import jsonable, read_toml
 from .views import (LUMINANCE_WEIGHTS, display_set, find_fixture, fixture_number,
                     reading_luminance, sensor_of_fixture)
 
@@ -22,4 +23,5 @@ __all__ = ["OutputError", "atomic_write_bytes", "atomic_write_files", "atomic_wr
            "swap_in_dir", "UserError", "CHANNELS", "FORMAT", "LIGHTMAPS", "MANIFEST",
            "TRANSPORT", "VERSION", "Bundle", "BundleError", "Fixture", "Sensor", "load_bundle",
            "normalise", "save_bundle", "LUMINANCE_WEIGHTS", "display_set", "find_fixture",
-           "fixture_number", "reading_luminance", "sensor_of_fixture", "jsonable", "json_dumps"]
+           "fixture_number", "reading_luminance", "sensor_of_fixture", "jsonable", "json_dumps",
+           "read_toml"]

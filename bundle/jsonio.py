@@ -1,4 +1,5 @@
-"""NumPy values to JSON, written once: every summary, meta and settings file goes through here.
+"""JSON out and TOML in, written once: NumPy values to JSON, and user TOML files read with
+errors that name the file.
 
 ``json`` knows dicts, lists, str, int, float, bool and None. The controller's summaries and
 the demo's records also hold NumPy arrays and scalars, tuples, paths and, now and then, a
@@ -11,13 +12,18 @@ them into plain JSON values:
 * a tuple -> a list, dict keys -> ``str``, a ``pathlib.Path`` -> its text;
 * anything else is refused (``TypeError`` naming the type), so a value that cannot be read
   back is never written.
+
+:func:`read_toml` reads a file the user wrote (a scenario, a room spec) and turns the two
+ways it can be unreadable -- not TOML, not UTF-8 -- into the caller's error class, with the
+file, the place and the fix in the message.
 """
 
 from __future__ import annotations
 
 import json
 import math
-from pathlib import PurePath
+import tomllib
+from pathlib import Path, PurePath
 from typing import Any
 
 import numpy as np
@@ -48,3 +54,14 @@ def jsonable(x: Any) -> Any:
 def dumps(x: Any, *, indent: int | None = 1) -> str:
     """``json.dumps(jsonable(x))`` with a final newline (files end in one)."""
     return json.dumps(jsonable(x), indent=indent, allow_nan=False) + "\n"
+
+
+def read_toml(path: str | Path, error: type[Exception]) -> dict[str, Any]:
+    """The TOML file ``path`` as a dict; ``error(message)`` when it is not TOML or not UTF-8."""
+    p = Path(path)
+    try:
+        return tomllib.loads(p.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as e:
+        raise error(f"{p}: not valid TOML: {e}") from None
+    except UnicodeDecodeError as e:
+        raise error(f"{p}: not UTF-8 text (byte {e.start}); save it as UTF-8 TOML") from None

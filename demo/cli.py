@@ -12,8 +12,6 @@ class DemoError(UserError, ValueError):
     """A user-facing demo error (bad option, missing output folder)."""
 
 
-
-
 def _demo(args: argparse.Namespace) -> int:
     from . import experiments as X
     from .run import QUALITIES, run_demo, summary_table

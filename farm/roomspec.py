@@ -408,7 +408,7 @@ def load_room(room: str | Path) -> RoomSpec:
     """Load a built-in room by name, or a spec file (``.toml``), and validate it.
 
     A ``.blend`` path gives a minimal spec with ``blend`` set: its fixtures and sensors are
-    read from the file by the farm (``farm/blendscan.py``).
+    read from the file by the farm (``farm.build.scan_user_blend``).
     """
     p = resolve_room(room)
     if p.suffix == ".blend":

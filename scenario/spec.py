@@ -44,7 +44,6 @@ import difflib
 import io
 import math
 import re
-import tomllib
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -53,7 +52,7 @@ from typing import Any
 import numpy as np
 
 from ..bundle import (Bundle, BundleError, OutputError, UserError, atomic_write_files, find_fixture,
-                      json_dumps, load_bundle)
+                      json_dumps, load_bundle, read_toml)
 from ..controller.core import Weights
 from ..controller.energy import DEFAULT_WINDOW, parse_clock
 from ..controller.loop import Trace, seconds_from_times
@@ -246,12 +245,7 @@ def load_scenario(path) -> Scenario:
         hint = (f"; the paper's scenario files are named by their key now: "
                 f"{p.with_name(new + '.toml')}" if new and p.with_name(new + ".toml").is_file() else "")
         raise ScenarioError(f"{p}: no such scenario file{hint}")
-    try:
-        raw = tomllib.loads(p.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as e:
-        raise ScenarioError(f"{p}: not valid TOML: {e}") from None
-    except UnicodeDecodeError as e:
-        raise ScenarioError(f"{p}: not UTF-8 text (byte {e.start}); save it as UTF-8 TOML") from None
+    raw = read_toml(p, ScenarioError)
     vals: dict[str, Any] = {}
     for k, v in raw.items():
         if k not in _SCHEMA:
