@@ -10,8 +10,9 @@ paper's own figures beside it (``paper``). Everything else is derived from this 
 * Experiment 4's protocol (``scenario.testbed.Exp4``) is the ``exp4`` row;
 * the add-on's presets (``addon/presets.py``) are the rows;
 * the scenario files ``demo/scenarios/<key>.toml`` that ``lightloop simulate`` runs are
-  written from the rows by :func:`scenario_toml`; ``python -m lightloop.scenario.paper``
-  rewrites them, and a test checks that rewriting changes nothing.
+  written from the rows by :func:`scenario_toml`, and the table in docs/demo.md by
+  :func:`markdown_table`; ``python -m lightloop.scenario`` rewrites both, and a test
+  checks that rewriting changes nothing.
 
 A run's ``key`` (``exp1e-0.01``) is its one spelling: the scenario file is ``<key>.toml``,
 the demo saves the run in ``out/runs/<key>/``, the add-on's preset identifier is the key.
@@ -26,7 +27,6 @@ not the 30 of section 4.3: docs/demo.md, "Experiment 4", says why.
 
 from __future__ import annotations
 
-import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -283,7 +283,7 @@ def scenario_toml(run: Run, bundles: str = BUNDLES_FROM_SCENARIOS) -> str:
     """
     L = [f"# The reference paper's {run.name} (section {run.section}).",
          "# Written from the table of the paper's experiments, scenario/paper.py: change the",
-         "# table, then run 'python -m lightloop.scenario.paper' (a test checks the two agree).",
+         "# table, then run 'python -m lightloop.scenario' (a test checks that the two agree).",
          f"# Run: lightloop simulate demo/scenarios/{run.key}.toml --out out/simulate/{run.key}",
          f"# after baking the room: lightloop bake {run.room} --out out/bundles/{run.room}",
          f"name = {_text(run.name)}",
@@ -335,14 +335,50 @@ def write_scenarios(folder: Path = SCENARIO_DIR) -> list[Path]:
     return [folder / n for n in files]
 
 
+# ---------------------------------------------------------------------------------------
+# the table in the docs
+# ---------------------------------------------------------------------------------------
+DOC = Path(__file__).resolve().parents[1] / "docs" / "demo.md"
+DOC_BEGIN, DOC_END = "<!-- paper table: written by scenario/paper.py -->", "<!-- end of paper table -->"
+
+
+def markdown_table() -> str:
+    """The table as Markdown, for docs/demo.md (between :data:`DOC_BEGIN` and :data:`DOC_END`)."""
+    def weights(r: Run) -> str:
+        w = ", ".join(f"{x:g}" for x in r.weights)
+        return w + "".join(f"; {k} = {v:g} from {c['at_s']:g} s" for c in r.changes
+                           for k, v in c.items() if k != "at_s")
+
+    def setpoint(r: Run) -> str:
+        sp = "[" + ", ".join(f"{x:g}" for x in r.setpoint_u) + "]"
+        if r.bright_fixtures:
+            sp += f"; {', '.join(r.bright_fixtures)} at [" + ", ".join(f"{x:g}" for x in r.bright_u) + "]"
+        return sp
+
+    rows = ["| key | room | aUc, aUb, aE | daylight | setpoint u_sp | start u, iterations | "
+            "normalised against | paper |", "|---|---|---|---|---|---|---|---|"]
+    for r in RUNS:
+        base = ", ".join(BY_KEY[k].name for k in (r.baseline, r.other_baseline) if k)
+        steps = (f"; {r.steps} steps in {r.duration_s:g} s" if r.duration_s else "")
+        rows.append(f"| `{r.key}` | {r.room} | {weights(r)} | {'on' if r.daylight else 'off'} | "
+                    f"{setpoint(r)} | [{', '.join(f'{x:g}' for x in r.initial_u)}], "
+                    f"{r.iterations}{steps} | {base} | {'; '.join(paper_figures(r))} |")
+    return "\n".join(rows) + "\n"
+
+
+def write_doc_table(doc: Path = DOC) -> Path:
+    """Replace the table between the markers in ``doc`` with :func:`markdown_table`."""
+    from ..bundle import atomic_write_text
+
+    text = Path(doc).read_text(encoding="utf-8")
+    a, b = text.index(DOC_BEGIN) + len(DOC_BEGIN), text.index(DOC_END)
+    atomic_write_text(doc, text[:a] + "\n" + markdown_table() + text[b:])
+    return Path(doc)
+
+
 def renamed(stem: str) -> str | None:
     """The key of a scenario file's old name (``exp-1e-0.01`` -> ``exp1e-0.01``), else None."""
     s = stem.lower()
     if s.startswith("exp-") and "exp" + s[4:] in BY_KEY:
         return "exp" + s[4:]
     return None
-
-
-if __name__ == "__main__":  # python -m lightloop.scenario.paper [FOLDER]
-    written = write_scenarios(Path(sys.argv[1]) if len(sys.argv) > 1 else SCENARIO_DIR)
-    print(f"wrote {len(written)} scenario files into {written[0].parent}")

@@ -25,12 +25,19 @@ from lightloop.scenario.testbed import Exp4, run_exp4
 
 def test_the_shipped_scenario_files_are_what_the_table_writes():
     """demo/scenarios/ holds exactly the table's files: a hand edit, a stale or a missing file
-    fails here (fix: edit scenario/paper.py, run 'python -m lightloop.scenario.paper')."""
+    fails here (fix: edit scenario/paper.py, run 'python -m lightloop.scenario')."""
     want = paper.scenario_files()
     have = {p.name: p.read_text(encoding="utf-8") for p in paper.SCENARIO_DIR.glob("*.toml")}
     assert sorted(have) == sorted(want)
     for name, text in want.items():
         assert have[name] == text, f"{name} differs from scenario/paper.py's table"
+
+
+def test_the_table_in_docs_demo_md_is_what_the_table_writes():
+    text = paper.DOC.read_text(encoding="utf-8")
+    a, b = text.index(paper.DOC_BEGIN) + len(paper.DOC_BEGIN), text.index(paper.DOC_END)
+    assert text[a:b] == "\n" + paper.markdown_table(), \
+        "docs/demo.md's table differs: run 'python -m lightloop.scenario'"
 
 
 def test_writing_the_files_is_idempotent_and_removes_stale_ones(tmp_path):
