@@ -31,6 +31,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from ..bundle import atomic_write_files, atomic_write_text
+from .schedule import WEIGHT_KEYS
+
 #: The paper's uniform per-fixture setpoint u_sp (sections 5.1, 5.2).
 UNIFORM_SETPOINT = (0.48, 0.50, 0.52)
 #: The initial LED command of Experiments 1-3: "a darkened room" (section 5.1).
@@ -296,8 +299,7 @@ def scenario_toml(run: Run, bundles: str = BUNDLES_FROM_SCENARIOS) -> str:
         L += ["", "# the paper's fixture numbers (or fixture ids) with their own setpoint",
               "[setpoint.fixtures]"]
         L += [f"{_text(n)} = {_rgb(run.bright_u)}" for n in run.bright_fixtures]
-    L += ["", "[weights]"] + [f"{k} = {_num(v)}" for k, v in
-                              zip(("alpha_Uc", "alpha_Ub", "alpha_E"), run.weights)]
+    L += ["", "[weights]"] + [f"{k} = {_num(v)}" for k, v in zip(WEIGHT_KEYS, run.weights)]
     for c in run.changes:
         L += ["", "# from at_s seconds after the start of the run on", "[[weights.schedule]]"]
         L += [f"{k} = {_num(v)}" for k, v in c.items()]
@@ -324,8 +326,6 @@ def scenario_files() -> dict[str, str]:
 
 def write_scenarios(folder: Path = SCENARIO_DIR) -> list[Path]:
     """(Re)write the scenario files into ``folder``, removing ``.toml`` files no row makes."""
-    from ..bundle import atomic_write_files
-
     folder = Path(folder)
     files = scenario_files()
     atomic_write_files(folder, files)
@@ -368,8 +368,6 @@ def markdown_table() -> str:
 
 def write_doc_table(doc: Path = DOC) -> Path:
     """Replace the table between the markers in ``doc`` with :func:`markdown_table`."""
-    from ..bundle import atomic_write_text
-
     text = Path(doc).read_text(encoding="utf-8")
     a, b = text.index(DOC_BEGIN) + len(DOC_BEGIN), text.index(DOC_END)
     atomic_write_text(doc, text[:a] + "\n" + markdown_table() + text[b:])
