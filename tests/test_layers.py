@@ -21,10 +21,11 @@ ALLOWED: dict[str, set[str]] = {
     "bundle": set(),
     "controller": {"bundle"},
     "sensor_models": {"bundle"},
+    "pictures": {"bundle"},
     "scenario": {"bundle", "controller", "sensor_models"},
     "farm": {"", "bundle"},
-    "addon": {"", "bundle", "controller", "sensor_models", "scenario", "farm"},
-    "demo": {"", "bundle", "controller", "sensor_models", "scenario", "farm"},
+    "addon": {"", "bundle", "controller", "sensor_models", "scenario", "farm", "pictures"},
+    "demo": {"", "bundle", "controller", "sensor_models", "scenario", "farm", "pictures"},
 }
 #: the only packages that may import bpy
 BPY_PACKAGES = {"addon", "farm"}

@@ -15,13 +15,13 @@ def test_compose_is_the_weighted_sum_of_bases(toy_bundles):
 
     b = load_bundle(toy_bundles["conference-60"])
     basis = images.load_basis(b, kind="view")
-    assert basis is not None and basis.fixtures.shape[0] == b.n_fixtures
+    assert basis is not None and basis.n_fixtures == b.n_fixtures
     rng = np.random.default_rng(1)
     u = rng.random(3 * b.n_fixtures)
     t = 5  # a daylight step with a basis image (every 4th is a night "")
     # independent: read the EXRs listed in the manifest and sum by hand
     spec = b.extra["views"]["camera"]
-    want = np.zeros_like(basis.fixtures[0], dtype=float)
+    want = np.zeros_like(basis.fixture_image(0), dtype=float)
     for n, fid in enumerate(b.fixture_ids):
         img = oiio.ImageInput.open(str(b.path / spec["fixtures"][fid]))
         px = np.asarray(img.read_image(0, 0, 0, 3, "float"), float)
@@ -35,14 +35,6 @@ def test_compose_is_the_weighted_sum_of_bases(toy_bundles):
     # a night step ("" in the manifest) adds nothing
     np.testing.assert_allclose(images.compose(basis, u, 4), images.compose(basis, u, None),
                                rtol=1e-6)
-
-
-def test_srgb_mapping_is_monotone_and_standard():
-    x = np.linspace(0, 1, 256, dtype=np.float32)[None, :, None].repeat(3, axis=2)
-    s = images.to_srgb8(x, 1.0)[0, :, 0].astype(int)
-    assert s[0] == 0 and s[-1] == 255 and np.all(np.diff(s) >= 0)
-    # IEC 61966-2-1: linear 0.5 -> 0.7354 -> 188
-    assert images.to_srgb8(np.full((1, 1, 3), 0.5), 1.0)[0, 0, 0] == 188
 
 
 def test_missing_basis_image_names_the_fixture(toy_bundles, tmp_path):
@@ -150,10 +142,10 @@ def test_room_images_use_the_denoised_display_copies_when_the_bake_made_them(toy
     basis = images.load_basis(b, kind="view")
     assert basis.denoised
     i = b.fixture_ids.index(first)
-    np.testing.assert_allclose(basis.fixtures[i], 0.5 * raw, rtol=1e-6)
+    np.testing.assert_allclose(basis.fixture_image(i), 0.5 * raw, rtol=1e-6)
     second = b.fixture_ids[1 - i] if i < 2 else b.fixture_ids[0]
     j = b.fixture_ids.index(second)
-    np.testing.assert_allclose(basis.fixtures[j], read_exr(dst / cam["fixtures"][second])[0])
+    np.testing.assert_allclose(basis.fixture_image(j), read_exr(dst / cam["fixtures"][second])[0])
     images._CACHE.clear()
 
 
