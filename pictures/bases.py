@@ -193,12 +193,12 @@ def _u_channels(u, n: int) -> np.ndarray:
 def compose_planes(basis: BasisStack, u, t: int | None = None) -> np.ndarray:
     """I(u, t) as planes (3, H, W) float32 (linear, HDR): one GEMV per channel."""
     N = basis.n_fixtures
-    un = _u_channels(u, N).reshape(N, 3)
+    uk = np.ascontiguousarray(_u_channels(u, N).reshape(N, 3).T)  # (3, N): BLAS wants rows
     H, W = basis.shape
     flat = basis.planes.reshape(3, N, H * W)
     out = np.empty((3, H * W), dtype=np.float32)
     for k in range(3):
-        np.dot(un[:, k], flat[k], out=out[k])
+        np.dot(uk[k], flat[k], out=out[k])
     img = out.reshape(3, H, W)
     day = basis.daylight(t)
     if day is not None:
@@ -222,9 +222,11 @@ def compose_many(basis: BasisStack, U, ts=None, chunk: int = 16):
     for a in range(0, F, chunk):
         b = min(F, a + chunk)
         un = U[a:b].reshape(b - a, N, 3)
-        block = np.stack([un[:, :, k] @ flat[k] for k in range(3)], axis=1)  # (f, 3, P)
+        block = np.empty((3, b - a, H * W), dtype=np.float32)
+        for k in range(3):  # contiguous operands, or numpy leaves BLAS for a slow loop
+            np.matmul(np.ascontiguousarray(un[:, :, k]), flat[k], out=block[k])
         for i in range(b - a):
-            img = block[i].reshape(3, H, W)
+            img = block[:, i].reshape(3, H, W)
             day = basis.daylight(ts[a + i])
             if day is not None:
                 img = img + day
