@@ -18,7 +18,8 @@ from ..bundle import load_bundle
 from ..sensor_models.cli import effect_names, load_params
 from ..sensor_models.effects import EffectError
 from ..sensor_models.twin import LogPlan, make_twin
-from .spec import load_scenario, run_scenario, write_outputs
+from .daylight import verdict_of_run
+from .spec import load_scenario, open_bundle, run_scenario, write_outputs
 from .testbed import Exp4
 
 
@@ -72,6 +73,11 @@ def _simulate(args: argparse.Namespace) -> int:
     overrides = {"alpha_Uc": args.alpha_Uc, "alpha_Ub": args.alpha_Ub, "alpha_E": args.alpha_E,
                  "iterations": args.iterations, "bundle": args.bundle, "plant": args.plant}
     trace, summary = run_scenario(scn, {k: v for k, v in overrides.items() if v is not None})
+    # is the saving the daylight's? (scenario/daylight.py; a toy room has no path to reload)
+    verdict = verdict_of_run(trace, summary, None if summary.get("bundle") else
+                             open_bundle(scn, "bundle", args.bundle or scn.bundle))
+    if verdict is not None:
+        summary["daylight_alone"] = verdict.to_json()
     out = write_outputs(trace, summary, args.out)
     if not args.quiet:
         en, cv = summary["energy"], summary["convergence"]
@@ -90,6 +96,7 @@ def _simulate(args: argparse.Namespace) -> int:
             (f"  no step falls in the energy window {'-'.join(en['window'] or [])} (the run's "
              f"{en['n_steps']} steps span {_span(trace.times)}), so there are no energy figures; "
              "set [energy] window = \"all\" or run the hours you want measured"),
+            *([f"  {verdict.sentence}"] if verdict is not None and verdict.sentence else []),
             f"  final projected-gradient norm {cv['kkt_final']:.3g} (max {cv['kkt_max']:.3g})",
             f"  wrote {out}/trace.npz, summary.json, trace.csv",
         ]
