@@ -34,14 +34,47 @@ def _demo(args: argparse.Namespace) -> int:
 
 
 def _report(args: argparse.Namespace) -> int:
+    """``report RUN_DIR...``: the page of simulate runs; ``report [--out OUT]``: the demo's."""
+    runs = list(args.runs or [])
+    if len(runs) == 1 and (Path(runs[0]) / "runs").is_dir() and not (Path(runs[0]) / "trace.npz").exists():
+        args.out, runs = runs[0], []  # "lightloop report out": the demo's output folder
+    if runs:
+        from .runreport import build_run_report
+
+        path = build_run_report(runs, args.out, bundle=args.bundle, force=args.force)
+        print(f"report: {path}")
+        return 0
     from .report import build_report
 
-    out = Path(args.out)
+    out = Path(args.out or "out")
     if not (out / "runs").is_dir():
-        raise DemoError(f"{out}/runs: no saved runs here; run 'lightloop demo --out {out}' first")
+        raise DemoError(f"{out}/runs: no saved runs here; run 'lightloop demo --out {out}' first, "
+                        "or give the folders 'lightloop simulate --out' wrote: lightloop report RUN_DIR...")
     path = build_report(out)
     print(f"report: {path}")
     return 0
+
+
+def add_report_option(simulate: argparse.ArgumentParser) -> None:
+    """``simulate --report``: the run's page in OUT/report/ once simulate has written OUT.
+
+    The page is built up here (it shows pictures of the bundle, above the scenario floor),
+    so this wraps the ``simulate`` command that scenario/cli.py registered."""
+    inner = simulate.get_default("func")
+    simulate.add_argument("--report", action="store_true",
+                          help="also write OUT/report/index.html (as 'lightloop report OUT')")
+
+    def run(args: argparse.Namespace) -> int:
+        rc = inner(args)
+        if rc == 0 and args.report:
+            from .runreport import build_run_report
+
+            path = build_run_report([args.out])
+            if not getattr(args, "quiet", False):
+                print(f"  report: {path}")
+        return rc
+
+    simulate.set_defaults(func=run)
 
 
 def add_commands(subparsers) -> None:
@@ -58,7 +91,21 @@ def add_commands(subparsers) -> None:
     p.add_argument("--workers", type=int, default=None, help="bake worker processes")
     p.set_defaults(func=_demo)
 
-    r = subparsers.add_parser("report", help="rebuild OUT/report/index.html from saved runs",
-                              description="Rebuild the demo report from OUT/runs (no simulation).")
-    r.add_argument("--out", default="out", help="the demo's output folder (default: out)")
+    r = subparsers.add_parser(
+        "report", help="the HTML report of simulate runs (RUN_DIR...) or of the demo (--out OUT)",
+        description="With RUN_DIR folders (the --out of 'lightloop simulate'): write a page of "
+                    "their traces, energy, spreads, setpoint error, the daylight verdict, the "
+                    "ceiling plan over the day, room pictures, false colour and isolux plans, "
+                    "runs side by side (default RUN_DIR/report/index.html). Without: rebuild the "
+                    "demo report from OUT/runs (no simulation).")
+    r.add_argument("runs", nargs="*", metavar="RUN_DIR", help="simulate output folders to report on")
+    r.add_argument("--out", default=None,
+                   help="report folder (default: the first RUN_DIR/report; for the demo: out)")
+    r.add_argument("--bundle", default=None, metavar="DIR",
+                   help="the room bundle, when the one the run names has moved")
+    r.add_argument("--force", action="store_true",
+                   help="replace an index.html in --out that this command did not write")
     r.set_defaults(func=_report)
+    simulate = subparsers.choices.get("simulate")  # registered by scenario/cli.py, before us
+    if simulate is not None:
+        add_report_option(simulate)

@@ -209,3 +209,92 @@ def plot_shade(obj: dict[str, np.ndarray], n_ub: int, paper: list[float], path: 
     ax.set_ylabel("energy, 08:00-20:00 (% of Exp-1a)")
     ax.legend(fontsize=6, ncol=2)
     _save(fig, path)
+
+
+# ---------------------------------------------------------------------------------------
+# figures of any run (lightloop report RUN_DIR): arrays in, PNG out
+# ---------------------------------------------------------------------------------------
+def plot_run_traces(x: np.ndarray, xl: str, u: np.ndarray, lux: np.ndarray, lux_des: np.ndarray,
+                    title: str, path: Path, sensor_ids: list[str] | None = None) -> None:
+    """Readings (top: each sensor's illuminance, its setpoint dashed) and commands (bottom:
+    each fixture's brightness, thin; the mean of each channel over fixtures, bold)."""
+    plt = _plt()
+    fig, axes = plt.subplots(2, 1, figsize=(6.4, 5.4), sharex=True)
+    M = lux.shape[1]
+    cm = plt.get_cmap("viridis")
+    for m in range(M):
+        c = cm(m / max(M - 1, 1))
+        axes[0].plot(x, lux[:, m], color=c, lw=0.8 if M > 8 else 1.2,
+                     label=(sensor_ids[m] if sensor_ids and M <= 8 else None))
+        axes[0].axhline(lux_des[m], color=c, ls="--", lw=0.6, alpha=0.6)
+    axes[0].set_ylabel("sensor illuminance (lx)")
+    if sensor_ids and M <= 8:
+        axes[0].legend(fontsize=6, ncol=4)
+    axes[0].set_title(f"{title}: readings (dashed: each sensor's setpoint)", fontsize=9)
+    b = metrics.brightness(u)
+    for n in range(b.shape[1]):
+        axes[1].plot(x, b[:, n], color="0.75", lw=0.5)
+    un = np.asarray(u, float).reshape(len(u), -1, 3)
+    for k in range(3):
+        axes[1].plot(x, un[:, :, k].mean(axis=1), color=RGB[k], lw=1.4)
+    axes[1].set_ylim(-0.02, 1.02)
+    axes[1].set_ylabel("command u")
+    axes[1].set_xlabel(xl)
+    axes[1].set_title("commands: each fixture's brightness (grey), channel means (r, g, b)", fontsize=9)
+    _save(fig, path)
+
+
+def plot_runs_series(series: list[tuple[str, np.ndarray, np.ndarray]], xl: str, ylabel: str,
+                     title: str, path: Path, ylim: tuple[float, float] | None = None) -> None:
+    """One line per run: ``series`` is ``[(label, x, y), ...]``."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6.4, 3.0))
+    for label, x, y in series:
+        ax.plot(x, y, lw=1.2, label=label)
+    ax.set_xlabel(xl)
+    ax.set_ylabel(ylabel)
+    if ylim:
+        ax.set_ylim(*ylim)
+    ax.set_title(title, fontsize=9)
+    if len(series) > 1:
+        ax.legend(fontsize=7)
+    _save(fig, path)
+
+
+def plot_ceiling_over_day(pos: np.ndarray, size: np.ndarray, ids: list[str], frames: list[np.ndarray],
+                          labels: list[str], title: str, path: Path) -> None:
+    """Small multiples of the ceiling plan: each fixture in its commanded colour (sRGB of u)."""
+    plt = _plt()
+    from matplotlib.patches import Rectangle
+
+    from ..pictures.tonemap import srgb_encode
+
+    n = len(frames)
+    cols = min(n, 3)
+    rows = int(np.ceil(n / cols))
+    wide = np.ptp(pos[:, 0]) >= np.ptp(pos[:, 1])
+    fig, axes = plt.subplots(rows, cols, figsize=(3.3 * cols, (1.9 if wide else 3.6) * rows),
+                             squeeze=False)
+    pad = float(size.max()) if size.size else 0.5
+    for i, ax in enumerate(axes.ravel()):
+        ax.set_axis_off()
+        if i >= n:
+            continue
+        disp = srgb_encode(np.asarray(frames[i], float).reshape(-1, 3))
+        ax.set_facecolor("#202020")
+        ax.add_patch(Rectangle((pos[:, 0].min() - pad, pos[:, 1].min() - pad),
+                               np.ptp(pos[:, 0]) + 2 * pad, np.ptp(pos[:, 1]) + 2 * pad,
+                               facecolor="#202020"))
+        for k in range(len(pos)):
+            w, h = max(size[k, 0], 0.05), max(size[k, 1], 0.05)
+            ax.add_patch(Rectangle((pos[k, 0] - w / 2, pos[k, 1] - h / 2), w, h,
+                                   facecolor=np.clip(disp[k], 0, 1), edgecolor="none"))
+            if len(pos) <= 24:
+                ax.text(pos[k, 0], pos[k, 1], ids[k], ha="center", va="center", fontsize=5,
+                        color="black" if disp[k].mean() > 0.5 else "white")
+        ax.set_xlim(pos[:, 0].min() - pad, pos[:, 0].max() + pad)
+        ax.set_ylim(pos[:, 1].min() - pad, pos[:, 1].max() + pad)
+        ax.set_aspect("equal")
+        ax.set_title(labels[i], fontsize=8)
+    fig.suptitle(title + " (each fixture in its commanded colour, x right, y up)", fontsize=9)
+    _save(fig, path)

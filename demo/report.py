@@ -21,9 +21,11 @@ from typing import Any
 import numpy as np
 
 from .. import __version__
-from ..bundle import atomic_write_text, reading_luminance
+from ..bundle import BundleError, atomic_write_text, load_bundle, reading_luminance
+from ..pictures import bases, falsecolor, isolux
+from ..scenario.daylight import daylight_verdict
 from . import experiments as X
-from . import metrics, plots
+from . import images, metrics, plots
 from .shade import SHADE_A_UB, load_shade, shade_objectives
 from .state import load_state
 from .sweep import load_sweep, sweep_objectives
@@ -69,8 +71,30 @@ def energy_rows(keys: list[str], runs: dict[str, metrics.Run]) -> list[dict[str,
         row["pct_other"] = metrics.pct_of(r, other, W) if other is not None else None
         row["paper"] = dict(e.paper)
         row["darkest_label"] = darkest_label(r, fig["darkest"])
+        row["daylight_alone"] = run_verdict(r) if e.daylight else None
         rows.append(row)
     return rows
+
+
+def run_verdict(run: metrics.Run):
+    """``scenario.daylight.daylight_verdict`` of a demo run (its saved daylight ``d``)."""
+    d = run.demo.get("d")
+    if d is None or not np.size(d) or "y_des" not in run.demo:
+        return None
+    return daylight_verdict(run.demo["y_des"], d, times=[str(t) for t in run.trace.get("times", [])],
+                            t_seconds=run.trace.get("t_seconds"), window=W,
+                            power_w=run.trace["power_w"], full_on_w=float(run.demo["full_on_w"]))
+
+
+def verdict_cell(v) -> str:
+    """``"3 of 12 h"`` (+ ``", lights off"``) for the energy tables."""
+    if v is None:
+        return "&ndash;"
+    if not v.steps_above:
+        return "0 h"
+    off = v.lights_pct_when_above is not None and v.lights_pct_when_above <= 1.0
+    return (f"{v.hours_above:.0f} of {v.working_hours:.0f} h" + (", lights off" if off else "")
+            + (" <b>(most)</b>" if v.most else ""))
 
 
 def darkest_label(run: metrics.Run, dk: dict[str, Any] | None) -> str:
@@ -313,6 +337,7 @@ class Page:
         self.runs = load_runs(self.out)
         self.parts: list[str] = []
         self.summary: list[tuple[str, str, str]] = []  # (section, status, key figure)
+        self._bundles: dict[str, Any] = {}
 
     # ---- helpers ----------------------------------------------------------------------
     def section_status(self, name: str, has_data: bool) -> tuple[str, str]:
@@ -326,6 +351,61 @@ class Page:
         if not plots.fresh(png, *sources):
             draw(png)
         return f"plots/{name}"
+
+    def bundle_of(self, r: metrics.Run):
+        """The run's bundle (``meta.bundle_path``), loaded once per page; None if gone."""
+        p = r.meta.get("bundle_path")
+        if not p:
+            return None
+        if p not in self._bundles:
+            try:
+                self._bundles[p] = load_bundle(p)
+            except (BundleError, OSError):
+                self._bundles[p] = None
+        return self._bundles[p]
+
+    def designer_pictures(self, r: metrics.Run) -> str:
+        """False-colour luminance of the view and the isolux plan of the floor and desk tops at
+        07:00 and 14:00 (fixed log scales for the whole page), beside the room images."""
+        b = self.bundle_of(r)
+        if b is None:
+            return ""
+        srcs = self.run_sources(r)
+        day = bool(r.meta.get("daylight", True))
+        out, notes = [], []
+        try:
+            view = bases.load_basis(b, "view", denoised=False)
+            plan, why = images.plan_faces(b)
+            atlas = bases.load_basis(b, "lightmap", denoised=False) if plan is not None else None
+        except (BundleError, OSError, ImportError) as e:
+            return f"<p class='note'>No false-colour pictures: {esc(e)}</p>"
+        if plan is None:
+            notes.append(f"no isolux plan ({why})")
+        for h in (7.0, 14.0):
+            t = metrics.nearest_step(r.hours, h)
+            if t is None:
+                continue
+            u, tt, hh = r.trace["u"][t], (t if day else None), f"{int(h):02d}:00"
+            if view is not None:
+                png = self.plots / f"{r.key}_luminance_{int(h):02d}.png"
+                if not plots.fresh(png, *srcs):
+                    falsecolor.render_falsecolor(b, u, tt, kind="view", scale=falsecolor.LUMINANCE_LOG,
+                                                 caption=f"{r.key} {hh}: luminance").write(png)
+                out.append(f"<img src='plots/{png.name}' alt='{esc(r.key)} luminance {hh}'>")
+            if atlas is not None and atlas.stride == 1:
+                png = self.plots / f"{r.key}_isolux_{int(h):02d}.png"
+                if not plots.fresh(png, *srcs):
+                    g = images.floor_plan(b, atlas, plan, u, tt)
+                    isolux.isolux_plan(g, marks=images.plan_marks(b, plan), scale=falsecolor.ILLUMINANCE_LOG,
+                                       title=f"{r.key} at {hh}").write(png)
+                out.append(f"<img src='plots/{png.name}' alt='{esc(r.key)} isolux {hh}'>")
+        if not out:
+            return ""
+        return (f"<div class='imgs'>{''.join(out)}</div><p class='note'>False colour: luminance of the "
+                f"camera view ({esc(falsecolor.LUMINANCE_LOG.describe())}) and illuminance on the floor and "
+                f"desk tops ({esc(falsecolor.ILLUMINANCE_LOG.describe())}) with EN 12464-1's Emin, Emean, "
+                "Emax and U0; from the raw bases, the numbers in the NPZ beside each PNG (docs/pictures.md)"
+                + ("; " + esc("; ".join(notes)) if notes else "") + ".</p>")
 
     def run_sources(self, r: metrics.Run) -> list[Path]:
         return [r.dir / "trace.npz", r.dir / "demo.npz", r.dir / "meta.json"]
@@ -360,6 +440,7 @@ class Page:
             parts.append("<p class='note'>No room images: the bundle has no camera-view bases or "
                          "lightmaps (ceiling plans of the fixture commands shown instead).</p>")
         parts.append(f"<div class='imgs'>{''.join(imgs)}</div>")
+        parts.append(self.designer_pictures(r))
         src = self.plot(f"{r.key}_focus.png", self.run_sources(r), lambda p: plots.plot_focus(r, p))
         parts.append(f"<img src='{src}' alt='{esc(r.key)} readings and inputs'>")
         return "\n".join(parts)
@@ -371,7 +452,8 @@ class Page:
         if other_label:
             head += f"<th>% of {esc(other_label)}</th><th>paper</th>"
         head += ("<th>% of fully on</th><th>paper</th><th>mean W</th><th>brightness spread</th>"
-                 "<th>colour spread</th><th>setpoint error %</th><th>darkest sensor</th></tr>")
+                 "<th>colour spread</th><th>setpoint error %</th><th>darkest sensor</th>"
+                 "<th>daylight alone &ge; setpoint</th></tr>")
         body = []
         for r in rows:
             p = r["paper"]
@@ -383,7 +465,7 @@ class Page:
             cells += (f"<td>{fmt(r['pct_full'], 1)}</td><td>{fmt(p.get('pct_full'))}</td>"
                       f"<td>{fmt(r['mean_power_w'], 1)}</td><td>{fmt(r['brightness_spread'], 3)}</td>"
                       f"<td>{fmt(r['colour_spread'], 3)}</td><td>{fmt(100 * r['setpoint_error'], 2)}</td>"
-                      f"<td>{esc(r['darkest_label'])}</td>")
+                      f"<td>{esc(r['darkest_label'])}</td><td>{verdict_cell(r.get('daylight_alone'))}</td>")
             body.append(f"<tr>{cells}</tr>")
         return (f"<table>{head}{''.join(body)}</table><p class='note'>Energy: mean electrical "
                 f"power over {W[0]}-{W[1]} local time (steps with {W[0]} &le; t &lt; {W[1]}), "
@@ -391,7 +473,11 @@ class Page:
                 "fixtures' brightness / chromatic part, working-hours mean. Setpoint error: "
                 "||y - y_des|| / ||y_des||, working-hours mean. Darkest sensor: the least illuminance "
                 "any sensor got in working hours, as % of its setpoint's (luminance-weighted r, g, b), "
-                "with the sensor and the time; the paper gives no such figure.</p>")
+                "with the sensor and the time; the paper gives no such figure. Daylight alone &ge; "
+                "setpoint: the working hours in which daylight by itself gives every sensor at least "
+                "its setpoint's luminance (docs/controller.md, \"Daylight alone\").</p>"
+                + "".join(f"<p class='note'><b>{esc(r['key'])}</b>: {esc(r['daylight_alone'].sentence)}.</p>"
+                          for r in rows if r.get("daylight_alone") is not None and r["daylight_alone"].most))
 
     def room_note(self, keys: list[str]) -> str:
         first: dict[tuple[str, str, str], metrics.Run] = {}
@@ -575,8 +661,12 @@ class Page:
         h = [f"<h2 id='video'>{esc(X.SECTION_TITLES['video'])}</h2>", status_badge(st, msg)]
         if mp.exists():
             m = metrics.read_json(mp)
-            h.append(f"<p>{esc(m['experiment'])}, {m['frames']} frames, source: {esc(m['source'])}. "
-                     f"{esc(m.get('why_schematic') or '')}</p>")
+            h.append(f"<p>{esc(m['experiment'])}, {m['frames']} frames: the room ({esc(m['source'])}"
+                     + (f"; {esc(m['views_from'])}" if m.get("views_from") else "")
+                     + "), the ceiling plan in the commanded colours and the paper's two traces (the "
+                     "focus sensor's readings, its LED's inputs) with a cursor at the frame's time. "
+                     + (f"{esc(m['tone'])}. " if m.get("tone") else "")
+                     + f"{esc(m.get('why_schematic') or '')}</p>")
             if m.get("mp4"):
                 h.append(f"<video controls loop src='{_rel(self.out, d / m['mp4'])}' style='max-width:100%'></video>")
             else:
@@ -696,7 +786,7 @@ class Page:
                  "of the transport C is 1; each room note gives lux) and commands run from 0 (off) to "
                  "1 (full).</p>")
         refresh = "" if (not s or fin) else "<meta http-equiv='refresh' content='15'>"
-        return (f"<!doctype html><html><head><meta charset='utf-8'>{refresh}<title>lightloop demo report"
+        return (f"<!doctype html><html lang='en'><head><meta charset='utf-8'><link rel='icon' href='data:,'>{refresh}<title>lightloop demo report"
                 f"</title><style>{CSS}</style></head><body><h1>lightloop demo: the paper's experiments, "
                 f"re-run in our rooms</h1><p>Quality <b>{esc(s.get('quality', '?'))}</b>; {when}.</p>"
                 f"{glance}{repro}<ul>{''.join(li)}</ul><p>{toc}</p>")

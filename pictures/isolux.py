@@ -295,6 +295,8 @@ def isolux_plan(grid: PlanGrid, levels: Sequence[float] | None = None, *,
                   borderaxespad=0.2)
     cb = fig.colorbar(mesh, ax=ax, extend="both", ticks=scale.edges, fraction=0.05,
                       orientation="horizontal" if rot else "vertical")
+    step = 2 if scale.n > 8 else 1  # every other edge labelled when they would crowd
+    cb.set_ticks(scale.edges[::step], labels=[canvas._num(e) for e in scale.edges[::step]])
     cb.set_label(f"illuminance E ({scale.unit}), {scale.kind} scale", fontsize=8)
     cb.ax.tick_params(labelsize=7)
     band = (f"; a {stats.border_m:g} m wall band excluded" if stats.border_m > 0 else
