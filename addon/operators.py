@@ -96,6 +96,33 @@ class LIGHTLOOP_OT_preview_lightmaps(bpy.types.Operator):
         return {"FINISHED"}
 
 
+class LIGHTLOOP_OT_false_colour(bpy.types.Operator):
+    """False-colour illuminance (lux) of the current frame: the room's surfaces in the viewport, and a picture with its scale in the image editor"""
+
+    bl_idname = "lightloop.false_colour"
+    bl_label = "False Colour"
+    bl_options = {"REGISTER", "UNDO"}
+
+    viewport: BoolProperty(name="Viewport", default=True,
+                           description="Also show it on the room's surfaces (the preview toggle undoes it)")
+
+    def execute(self, context):
+        from . import preview, runtime, scene as scene_mod
+
+        scene = context.scene
+        try:
+            bundle = runtime.get_bundle(scene)
+            if runtime.result_for(scene) is None:
+                runtime.run_scene(scene)   # the picture's commands are the run's keys
+            matched, _ = scene_mod.match_scene_fixtures(scene, bundle)
+            r = preview.show_false_colour(scene, bundle, set(matched.values()), viewport=self.viewport)
+        except Exception as e:
+            return _fail(self, scene, e, "false colour")
+        self.report({"INFO"}, f"Lightloop: false colour of frame {r['frame']} ({r['scale']}) in image "
+                              f"'{r['image']}'" + (f", on {r['surfaces']} surfaces" if r["surfaces"] else ""))
+        return {"FINISHED"}
+
+
 class LIGHTLOOP_OT_export_report(bpy.types.Operator):
     """Write the run's trace, summary, plots and a short report to a folder"""
 
@@ -278,7 +305,7 @@ class LIGHTLOOP_OT_bake(bpy.types.Operator):
 
 
 CLASSES = (LIGHTLOOP_OT_simulate, LIGHTLOOP_OT_preview_lightmaps, LIGHTLOOP_OT_export_report,
-           LIGHTLOOP_OT_save_plot, LIGHTLOOP_OT_bake)
+           LIGHTLOOP_OT_save_plot, LIGHTLOOP_OT_bake, LIGHTLOOP_OT_false_colour)
 
 
 def register():

@@ -36,6 +36,7 @@ class VIEW3D_PT_lightloop(_Base, bpy.types.Panel):
                      depress=p.preview_active,
                      text="Preview on" if p.preview_active else "Lightmap Preview")
         row.prop(p, "preview_denoised", text="Denoised")
+        layout.operator("lightloop.false_colour", icon="COLOR")
         row = layout.row(align=True)
         row.operator("lightloop.bake", icon="RENDER_STILL")
         row.operator("lightloop.export_report", icon="EXPORT")

@@ -15,6 +15,12 @@ a few samplers per shader, one per image), and the daylight image's pixels are s
 frame change (``handlers.py``): two images are bound, whatever the numbers of fixtures and
 times. Neither is saved in the .blend (they can be large); both are rebuilt from the
 bundle after a file is opened.
+
+:func:`show_false_colour` (the *False Colour* button) computes the current frame's
+illuminance in lux from the raw lightmaps with ``pictures`` (the same numbers as ``lightloop
+report``), puts the picture with its scale burnt in into the image *Lightloop false colour*
+and makes the room's surfaces emit the false-colour atlas in the viewport: a snapshot of the
+frame (press again after moving the frame); the preview toggle restores the materials.
 """
 
 from __future__ import annotations
@@ -225,25 +231,29 @@ def enable(scene, bundle, fixture_objects: set[str]) -> int:
     for o in objs:
         if BACKUP_PROP in o.keys():
             continue
-        backup = {"slots": [], "rays": {f: bool(getattr(o, f)) for f in RAY_FLAGS},
-                  "added_slot": False}
-        if len(o.material_slots) == 0:
-            o.data.materials.append(None)
-            backup["added_slot"] = True
-        for slot in o.material_slots:
-            backup["slots"].append({"link": slot.link,
-                                    "object_material": (slot.material.name
-                                                        if slot.link == "OBJECT" and slot.material else "")})
-            orig = slot.material
-            mat = preview_material(orig, group)
-            slot.link = "OBJECT"
-            slot.material = mat
-        for f in RAY_FLAGS:
-            setattr(o, f, False)
-        o[BACKUP_PROP] = json.dumps(backup)
+        _back_up(o, lambda orig: preview_material(orig, group))
     scene.lightloop.preview_active = True
     update_daylight(scene, bundle)
     return len(objs)
+
+
+def _back_up(o, material_for) -> None:
+    """Remember ``o``'s slots and ray visibility (``BACKUP_PROP``), then give every slot the
+    OBJECT-linked material ``material_for(original)`` and hide it from indirect rays."""
+    backup = {"slots": [], "rays": {f: bool(getattr(o, f)) for f in RAY_FLAGS}, "added_slot": False}
+    if len(o.material_slots) == 0:
+        o.data.materials.append(None)
+        backup["added_slot"] = True
+    for slot in o.material_slots:
+        backup["slots"].append({"link": slot.link,
+                                "object_material": (slot.material.name
+                                                    if slot.link == "OBJECT" and slot.material else "")})
+        mat = material_for(slot.material)
+        slot.link = "OBJECT"
+        slot.material = mat
+    for f in RAY_FLAGS:
+        setattr(o, f, False)
+    o[BACKUP_PROP] = json.dumps(backup)
 
 
 def disable(scene) -> int:
@@ -340,3 +350,104 @@ def update_daylight(scene, bundle=None, info: dict | None = None) -> bool:
     img.update()
     img["lightloop_frame"] = t
     return True
+
+
+# ---------------------------------------------------------------------------------------
+# false colour of the current frame: a picture for the image editor, a viewport material
+# ---------------------------------------------------------------------------------------
+FALSE_COLOUR_IMAGE = "Lightloop false colour"          # the picture with its scale (image editor)
+FALSE_COLOUR_ATLAS = "Lightloop false colour atlas"    # the atlas in false colour (texture)
+FALSE_COLOUR_MATERIAL = "Lightloop false colour"
+
+
+def frame_commands(scene, bundle) -> tuple[np.ndarray, float]:
+    """``(u (3N,), daylight weight)`` at the current frame, from the keyed scene properties the
+    superposition preview reads (``lightloop_u_<id>``, ``lightloop_daylight``)."""
+    names = logic.scene_prop_names(bundle.fixture_ids)
+    scene.frame_set(scene.frame_current)  # evaluate the keys at this frame (a run may just have keyed them)
+    missing = [f for f in bundle.fixture_ids if names[f] not in scene.keys()]
+    if missing:
+        raise AddonError(f"no keyed commands for fixtures {missing[:4]}: press Simulate first")
+    u = np.concatenate([np.asarray(scene[names[f]], dtype=float)[:3] for f in bundle.fixture_ids])
+    return u, float(scene.get(logic.DAYLIGHT_PROP, 0.0))
+
+
+def _set_pixels(name: str, rgb8: np.ndarray):
+    """A Blender byte image (sRGB) holding ``rgb8`` (rows top first), made or resized."""
+    h, w = rgb8.shape[:2]
+    img = bpy.data.images.get(name)
+    if img is None or tuple(img.size) != (w, h):
+        if img is not None:
+            bpy.data.images.remove(img)
+        img = bpy.data.images.new(name, w, h, alpha=True, float_buffer=False)
+    img.colorspace_settings.name = "sRGB"
+    rgba = np.concatenate([rgb8[::-1].astype(np.float32) / 255.0, np.ones((h, w, 1), np.float32)], axis=-1)
+    img.pixels.foreach_set(rgba.ravel())
+    img.update()
+    return img
+
+
+def falsecolor_material(atlas, uv_map: str):
+    """Surfaces emit the false-colour atlas as is (closest texel: the bins stay exact)."""
+    mat = bpy.data.materials.get(FALSE_COLOUR_MATERIAL) or bpy.data.materials.new(FALSE_COLOUR_MATERIAL)
+    mat.use_nodes = True
+    mat[PREVIEW_TAG] = "false colour"
+    nt = mat.node_tree
+    nt.nodes.clear()
+    uv = nt.nodes.new("ShaderNodeUVMap")
+    uv.uv_map = uv_map
+    tex = nt.nodes.new("ShaderNodeTexImage")
+    tex.image, tex.interpolation = atlas, "Closest"
+    em = nt.nodes.new("ShaderNodeEmission")
+    out = nt.nodes.new("ShaderNodeOutputMaterial")
+    for i, n in enumerate((uv, tex, em, out)):
+        n.location = (-600 + 220 * i, 0)
+    nt.links.new(uv.outputs["UV"], tex.inputs["Vector"])
+    nt.links.new(tex.outputs["Color"], em.inputs["Color"])
+    nt.links.new(em.outputs[0], out.inputs["Surface"])
+    return mat
+
+
+def show_false_colour(scene, bundle, fixture_objects: set[str], scale=None, viewport: bool = True) -> dict:
+    """False-colour illuminance (lux) of the current frame from the raw lightmaps
+    (``pictures.render_falsecolor``'s numbers): the picture with its scale as the image
+    *Lightloop false colour* (shown in any open Image Editor) and, with ``viewport``, every
+    room surface emitting it (undone by the preview toggle, like the preview)."""
+    from ..pictures import bases, falsecolor
+
+    lightmap_info(bundle, denoised=False)  # clear errors for a bundle without usable lightmaps
+    u, w_day = frame_commands(scene, bundle)
+    t = int(scene.frame_current)
+    basis = bases.load_basis(bundle, "lightmap", denoised=False)
+    img = bases.compose(basis, u, t if w_day > 0.5 else None)
+    scale = scale or falsecolor.ILLUMINANCE
+    when = bundle.times[t][11:16] if 0 <= t < len(bundle.times) else f"frame {t}"
+    fc = falsecolor.make_falsecolor(bases.photometric(basis, img), scale,
+                                    f"{bundle.room}: illuminance on the room's surfaces, {when}",
+                                    "lightmap", "atlas")
+    pic = _set_pixels(FALSE_COLOUR_IMAGE, fc.picture())
+    atlas = _set_pixels(FALSE_COLOUR_ATLAS, fc.rgb)
+    for name, val in (("lightloop_frame", t), ("lightloop_scale", json.dumps(scale.to_json()))):
+        pic[name] = val
+    n = 0
+    if viewport:
+        info = lightmap_info(bundle, denoised=False)
+        mat = falsecolor_material(atlas, info["uv_map"])
+        objs = surfaces(scene, info["uv_map"], fixture_objects)
+        if not objs:
+            raise AddonError(f"no mesh in the scene has the lightmap UV map '{info['uv_map']}': "
+                             "open the .blend the bundle was baked from (manifest field 'blend')")
+        for o in objs:
+            if BACKUP_PROP not in o.keys():
+                _back_up(o, lambda orig: mat)
+            else:  # already previewed: keep the backup of the originals, swap the material
+                for slot in o.material_slots:
+                    slot.material = mat
+        scene.lightloop.preview_active = True
+        n = len(objs)
+    screen = getattr(bpy.context, "screen", None)
+    for area in (screen.areas if screen else []):
+        if area.type == "IMAGE_EDITOR":
+            area.spaces.active.image = pic
+    return {"frame": t, "surfaces": n, "scale": scale.describe(),
+            "max_lux": float(np.nanmax(fc.values)), "image": pic.name}

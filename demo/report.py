@@ -475,7 +475,7 @@ class Page:
                 "any sensor got in working hours, as % of its setpoint's (luminance-weighted r, g, b), "
                 "with the sensor and the time; the paper gives no such figure. Daylight alone &ge; "
                 "setpoint: the working hours in which daylight by itself gives every sensor at least "
-                "its setpoint's luminance (docs/controller.md, \"Daylight alone\").</p>"
+                "its setpoint's luminance (docs/demo.md, \"Daylight alone\").</p>"
                 + "".join(f"<p class='note'><b>{esc(r['key'])}</b>: {esc(r['daylight_alone'].sentence)}.</p>"
                           for r in rows if r.get("daylight_alone") is not None and r["daylight_alone"].most))
 
@@ -786,7 +786,7 @@ class Page:
                  "of the transport C is 1; each room note gives lux) and commands run from 0 (off) to "
                  "1 (full).</p>")
         refresh = "" if (not s or fin) else "<meta http-equiv='refresh' content='15'>"
-        return (f"<!doctype html><html lang='en'><head><meta charset='utf-8'><link rel='icon' href='data:,'>{refresh}<title>lightloop demo report"
+        return (f"<!doctype html><html lang='en'><head><meta charset='utf-8'><link rel=\"icon\" href=\"data:,\">{refresh}<title>lightloop demo report"
                 f"</title><style>{CSS}</style></head><body><h1>lightloop demo: the paper's experiments, "
                 f"re-run in our rooms</h1><p>Quality <b>{esc(s.get('quality', '?'))}</b>; {when}.</p>"
                 f"{glance}{repro}<ul>{''.join(li)}</ul><p>{toc}</p>")

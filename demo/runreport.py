@@ -290,7 +290,7 @@ def sec_summary(pg: Page) -> str:
             "error over each run's energy window (its working hours); setpoint error = "
             "||y - y_des|| / ||y_des|| per step, averaged. \"Daylight alone\": the working hours in "
             "which the daylight reading alone reaches the setpoint's luminance at every sensor "
-            "(docs/controller.md).</p><ul class='note'>" + notes + "</ul>")
+            "(docs/demo.md, Daylight alone).</p><ul class='note'>" + notes + "</ul>")
 
 
 @section("traces", "Commands and readings")
@@ -493,7 +493,7 @@ def build_run_report(run_dirs: list[str | Path], out: str | Path | None = None, 
     toc = " | ".join(f"<a href='#{esc(s.id)}'>{esc(s.title)}</a>" for s in SECTIONS)
     cmd = "lightloop report " + " ".join(shlex.quote(str(r.dir)) for r in runs)
     title = "lightloop report: " + ", ".join(r.label for r in runs)
-    text = (f"<!doctype html><html lang='en'><head><meta charset='utf-8'><link rel='icon' href='data:,'><title>{esc(title)}</title>"
+    text = (f"<!doctype html><html lang='en'><head><meta charset='utf-8'><link rel=\"icon\" href=\"data:,\"><title>{esc(title)}</title>"
             f"<style>{CSS}</style></head><body><h1>{esc(title)}</h1>"
             f"<p class='note'>Rebuild: <code>{esc(cmd)}</code> (lightloop {esc(__version__)}). "
             f"Every figure is computed from the run folders and their bundles.</p><p>{toc}</p>\n"

@@ -2,7 +2,7 @@
 
 A run in a sunny room can report "0.1 % of the baseline" because daylight alone meets the
 target and every light is off: a true figure, but not a success of the controller. This
-module says so, from the run itself (docs/controller.md, "Daylight alone"):
+module says so, from the run itself (docs/demo.md, "Daylight alone"):
 
 * a step is *daylight-sufficient* when at every sensor the daylight reading alone has at
   least the setpoint's luminance, ``Y(d_t,m) >= Y(y_des,m)`` (Rec.709 weights,

@@ -226,3 +226,13 @@ def test_preview_shows_denoised_copies_and_the_toggle_swaps_them(tmp_path):
     assert r["on_F01_err"] < 1e-6 and r["on_t3_err"] < 1e-6 and r["on_t2_err"] < 1e-6
     assert r["off_F01_err"] < 1e-6 and r["off_t3_err"] < 1e-6 and r["error"] == ""
     assert r["back_F01_err"] < 1e-6
+
+
+def test_false_colour_button_fills_the_image_and_the_viewport_material(tmp_path):
+    r, _ = run_script("sc_falsecolor.py", tmp_path)
+    assert r["op"] == ["FINISHED"]
+    assert r["atlas_max_err"] == 0.0 and len(r["bins_seen"]) >= 2   # every texel in its bin
+    assert r["picture_size"][0] > 8 and r["picture_frame"] == 3      # legend burnt in beside it
+    assert r["floor_material"] == "Lightloop false colour"
+    assert r["texture"] == ["Lightloop false colour atlas"] and r["uv_map"] == ["lightloop_atlas"]
+    assert r["off"] == ["FINISHED"] and r["restored"] and r["left"] == []
