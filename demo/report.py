@@ -452,8 +452,8 @@ class Page:
         if other_label:
             head += f"<th>% of {esc(other_label)}</th><th>paper</th>"
         head += ("<th>% of fully on</th><th>paper</th><th>mean W</th><th>brightness spread</th>"
-                 "<th>colour spread</th><th>setpoint error %</th><th>darkest sensor</th>"
-                 "<th>daylight alone &ge; setpoint</th></tr>")
+                 "<th>colour spread</th><th>setpoint error %</th><th>daylight alone &ge; setpoint</th>"
+                 "<th>darkest sensor</th></tr>")
         body = []
         for r in rows:
             p = r["paper"]
@@ -465,7 +465,7 @@ class Page:
             cells += (f"<td>{fmt(r['pct_full'], 1)}</td><td>{fmt(p.get('pct_full'))}</td>"
                       f"<td>{fmt(r['mean_power_w'], 1)}</td><td>{fmt(r['brightness_spread'], 3)}</td>"
                       f"<td>{fmt(r['colour_spread'], 3)}</td><td>{fmt(100 * r['setpoint_error'], 2)}</td>"
-                      f"<td>{esc(r['darkest_label'])}</td><td>{verdict_cell(r.get('daylight_alone'))}</td>")
+                      f"<td>{verdict_cell(r.get('daylight_alone'))}</td><td>{esc(r['darkest_label'])}</td>")
             body.append(f"<tr>{cells}</tr>")
         return (f"<table>{head}{''.join(body)}</table><p class='note'>Energy: mean electrical "
                 f"power over {W[0]}-{W[1]} local time (steps with {W[0]} &le; t &lt; {W[1]}), "

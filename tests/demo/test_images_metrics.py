@@ -205,3 +205,47 @@ def test_darkest_sensor_finds_the_working_hours_minimum(tmp_path):
     run2 = metrics.Run("x", tmp_path, {}, {"y": y2, "u": np.zeros((3, 3)), "power_w": np.zeros(3)},
                        {"y_des": y_des, "hours": hours}, {})
     assert metrics.darkest_sensor(run2)["fraction"] == pytest.approx(1.0)
+
+
+@pytest.fixture(scope="module")
+def tiny_baked(tmp_path_factory):
+    """The built-in ``tiny`` room baked at draft (bpy): a floor of grey 0.5, a 0.5 m block."""
+    pytest.importorskip("bpy")
+    import io
+
+    from lightloop.farm import bake
+
+    return bake("tiny", tmp_path_factory.mktemp("tiny") / "tiny", quality="draft", workers=2,
+                progress=io.StringIO())
+
+
+@pytest.mark.bpy
+@pytest.mark.slow
+def test_floor_plan_from_the_atlas_agrees_with_the_sensors(tiny_baked):
+    """Independent physics: an ideal disc sensor over bare floor reads rho times the mean
+    illuminance of its disc, so the plan read from the lightmap atlas through the farm's
+    layout must give sensor_lux / mean(E_disc) = rho_floor = 0.5 (draft noise: 10 %)."""
+    from lightloop.bundle import reading_luminance
+
+    b = load_bundle(tiny_baked)
+    plan, why = images.plan_faces(b)
+    assert plan is not None, why
+    atlas = images.load_basis(b, "lightmap", denoised=False)
+    # the window: +x wall, centred 1.0 m along it (1.4 m up), 1.2 m wide: y = 0.4 .. 1.6
+    assert plan.windows == [(2.0, pytest.approx(0.4), 2.0, pytest.approx(1.6))]
+    checked = 0
+    for n, fid in enumerate(b.fixture_ids):
+        m = next(i for i, s in enumerate(b.sensors) if s.extra.get("fixture") == fid)
+        u = np.zeros(3 * b.n_fixtures)
+        u[3 * n:3 * n + 3] = 1.0
+        g = images.floor_plan(b, atlas, plan, u, None)
+        s = b.sensors[m]
+        X, Y = np.meshgrid(g.x, g.y)
+        disc = np.hypot(X - s.position[0], Y - s.position[1]) <= s.extra["disc_radius"]
+        if np.any(g.z[disc] != 0):   # the block's top is in this disc
+            assert np.nanmax(g.z[disc]) == pytest.approx(0.5)
+            continue
+        sensor_lux = reading_luminance(b.C[:, 3 * n:3 * n + 3].sum(axis=1))[m] * b.lux_per_unit
+        assert sensor_lux / np.mean(g.E[disc]) == pytest.approx(0.5, rel=0.10), fid
+        checked += 1
+    assert checked >= 3
