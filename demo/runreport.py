@@ -373,7 +373,8 @@ def sec_room(pg: Page) -> str:
             except (BundleError, OSError, ImportError) as e:
                 why = str(e)
         if basis is None:
-            cells.append(f"<p class='note'>No room pictures: {esc(why)}.</p>")
+            cells.append(f"<p class='note'>No room pictures: {esc(why)}; the isolux plans below come "
+                         "from the lightmaps.</p>")
             continue
         ok = True
         e = pg.exposure(basis, _u_ref(r))  # set by the first run with views, kept for the page
@@ -381,9 +382,12 @@ def sec_room(pg: Page) -> str:
         parts = []
         for t in r.picture_steps(3):
             img = bases.compose(basis, r.trace["u"][t], t if day else None)
-            cap = f"{r.label}, {r.when(t)} ({basis.name}, filmic" + (", denoised display" if basis.denoised else "") + ")"
+            cap = (f"{r.label}, {r.when(t)} ({basis.name}, filmic, exposure {e:.3g}"
+                   + (", denoised display" if basis.denoised else "") + ")")
             parts.append(pg.picture(f"{pg.tag(i)}_room_{t:03d}", canvas.png_bytes(tonemap.filmic8(img, e), cap),
-                                    None, cap))
+                                    {"radiance": img.astype(np.float32), "unit": "W/m^2/sr (x683 = cd/m^2)",
+                                     "exposure": e, "tone": "Hable filmic, white 11.2 -> 1.0, then sRGB"},
+                                    cap))
         cells.append("".join(parts))
     note = ("<p class='note'>Superposition of the bundle's camera-view bases for each step's commands and "
             "daylight; Hable's filmic curve at one exposure for the whole page (docs/pictures.md), "

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from lightloop.bundle import BundleError, load_bundle
+from lightloop.bundle import BundleError, load_bundle, save_bundle
 from lightloop.bundle.lightmaps import read_exr
 from lightloop.demo import images, metrics
 
@@ -249,3 +249,29 @@ def test_floor_plan_from_the_atlas_agrees_with_the_sensors(tiny_baked):
         assert sensor_lux / np.mean(g.E[disc]) == pytest.approx(0.5, rel=0.10), fid
         checked += 1
     assert checked >= 3
+
+
+def test_the_video_takes_the_best_quality_views_baked_for_the_room(tmp_path):
+    """Two bakes of one room side by side: the final-quality one with the larger view wins;
+    another room, or other fixtures, never does."""
+    import json
+
+    from lightloop.controller.toyroom import make_toy_bundle
+    from lightloop.demo import video
+
+    def bake(name, quality, W, H, room="r", nx=2):
+        b = make_toy_bundle(nx, 1, n_times=4, room=room)
+        p = save_bundle(b, tmp_path / name)
+        man = json.loads((p / "manifest.json").read_text())
+        man["farm"] = {"quality": quality}
+        man["views"] = {"cam": {"resolution": [W, H], "fixtures": {}, "times": []}}
+        (p / "manifest.json").write_text(json.dumps(man))
+        return load_bundle(p)
+
+    draft = bake("r", "draft", 12, 8)
+    bake("r-final", "final", 48, 32)
+    bake("other-room", "final", 96, 64, room="q")
+    bake("other-fixtures", "final", 96, 64, nx=3)
+    best, note = video.best_view_bundle(draft)
+    assert best.path.name == "r-final" and "final quality" in note
+    assert video.best_view_bundle(best)[0].path.name == "r-final"
