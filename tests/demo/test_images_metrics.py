@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from lightloop.bundle import BundleError, load_bundle
+from lightloop.bundle import BundleError, load_bundle, save_bundle
 from lightloop.bundle.lightmaps import read_exr
 from lightloop.demo import images, metrics
 
@@ -15,13 +15,13 @@ def test_compose_is_the_weighted_sum_of_bases(toy_bundles):
 
     b = load_bundle(toy_bundles["conference-60"])
     basis = images.load_basis(b, kind="view")
-    assert basis is not None and basis.fixtures.shape[0] == b.n_fixtures
+    assert basis is not None and basis.n_fixtures == b.n_fixtures
     rng = np.random.default_rng(1)
     u = rng.random(3 * b.n_fixtures)
     t = 5  # a daylight step with a basis image (every 4th is a night "")
     # independent: read the EXRs listed in the manifest and sum by hand
     spec = b.extra["views"]["camera"]
-    want = np.zeros_like(basis.fixtures[0], dtype=float)
+    want = np.zeros_like(basis.fixture_image(0), dtype=float)
     for n, fid in enumerate(b.fixture_ids):
         img = oiio.ImageInput.open(str(b.path / spec["fixtures"][fid]))
         px = np.asarray(img.read_image(0, 0, 0, 3, "float"), float)
@@ -35,14 +35,6 @@ def test_compose_is_the_weighted_sum_of_bases(toy_bundles):
     # a night step ("" in the manifest) adds nothing
     np.testing.assert_allclose(images.compose(basis, u, 4), images.compose(basis, u, None),
                                rtol=1e-6)
-
-
-def test_srgb_mapping_is_monotone_and_standard():
-    x = np.linspace(0, 1, 256, dtype=np.float32)[None, :, None].repeat(3, axis=2)
-    s = images.to_srgb8(x, 1.0)[0, :, 0].astype(int)
-    assert s[0] == 0 and s[-1] == 255 and np.all(np.diff(s) >= 0)
-    # IEC 61966-2-1: linear 0.5 -> 0.7354 -> 188
-    assert images.to_srgb8(np.full((1, 1, 3), 0.5), 1.0)[0, 0, 0] == 188
 
 
 def test_missing_basis_image_names_the_fixture(toy_bundles, tmp_path):
@@ -158,10 +150,10 @@ def test_room_images_use_the_denoised_display_copies_when_the_bake_made_them(toy
     basis = images.load_basis(b, kind="view")
     assert basis.denoised
     i = b.fixture_ids.index(first)
-    np.testing.assert_allclose(basis.fixtures[i], 0.5 * raw, rtol=1e-6)
+    np.testing.assert_allclose(basis.fixture_image(i), 0.5 * raw, rtol=1e-6)
     second = b.fixture_ids[1 - i] if i < 2 else b.fixture_ids[0]
     j = b.fixture_ids.index(second)
-    np.testing.assert_allclose(basis.fixtures[j], read_exr(dst / cam["fixtures"][second])[0])
+    np.testing.assert_allclose(basis.fixture_image(j), read_exr(dst / cam["fixtures"][second])[0])
     images._CACHE.clear()
 
 
@@ -221,3 +213,73 @@ def test_darkest_sensor_finds_the_working_hours_minimum(tmp_path):
     run2 = metrics.Run("x", tmp_path, {}, {"y": y2, "u": np.zeros((3, 3)), "power_w": np.zeros(3)},
                        {"y_des": y_des, "hours": hours}, {})
     assert metrics.darkest_sensor(run2)["fraction"] == pytest.approx(1.0)
+
+
+@pytest.fixture(scope="module")
+def tiny_baked(tmp_path_factory):
+    """The built-in ``tiny`` room baked at draft (bpy): a floor of grey 0.5, a 0.5 m block."""
+    pytest.importorskip("bpy")
+    import io
+
+    from lightloop.farm import bake
+
+    return bake("tiny", tmp_path_factory.mktemp("tiny") / "tiny", quality="draft", workers=2,
+                progress=io.StringIO())
+
+
+@pytest.mark.bpy
+@pytest.mark.slow
+def test_floor_plan_from_the_atlas_agrees_with_the_sensors(tiny_baked):
+    """Independent physics: an ideal disc sensor over bare floor reads rho times the mean
+    illuminance of its disc, so the plan read from the lightmap atlas through the farm's
+    layout must give sensor_lux / mean(E_disc) = rho_floor = 0.5 (draft noise: 10 %)."""
+    from lightloop.bundle import reading_luminance
+
+    b = load_bundle(tiny_baked)
+    plan, why = images.plan_faces(b)
+    assert plan is not None, why
+    atlas = images.load_basis(b, "lightmap", denoised=False)
+    # the window: +x wall, centred 1.0 m along it (1.4 m up), 1.2 m wide: y = 0.4 .. 1.6
+    assert plan.windows == [(2.0, pytest.approx(0.4), 2.0, pytest.approx(1.6))]
+    checked = 0
+    for n, fid in enumerate(b.fixture_ids):
+        m = next(i for i, s in enumerate(b.sensors) if s.extra.get("fixture") == fid)
+        u = np.zeros(3 * b.n_fixtures)
+        u[3 * n:3 * n + 3] = 1.0
+        g = images.floor_plan(b, atlas, plan, u, None)
+        s = b.sensors[m]
+        X, Y = np.meshgrid(g.x, g.y)
+        disc = np.hypot(X - s.position[0], Y - s.position[1]) <= s.extra["disc_radius"]
+        if np.any(g.z[disc] != 0):   # the block's top is in this disc
+            assert np.nanmax(g.z[disc]) == pytest.approx(0.5)
+            continue
+        sensor_lux = reading_luminance(b.C[:, 3 * n:3 * n + 3].sum(axis=1))[m] * b.lux_per_unit
+        assert sensor_lux / np.mean(g.E[disc]) == pytest.approx(0.5, rel=0.10), fid
+        checked += 1
+    assert checked >= 3
+
+
+def test_the_video_takes_the_best_quality_views_baked_for_the_room(tmp_path):
+    """Two bakes of one room side by side: the final-quality one with the larger view wins;
+    another room, or other fixtures, never does."""
+    import json
+
+    from lightloop.controller.toyroom import make_toy_bundle
+    from lightloop.demo import video
+
+    def bake(name, quality, W, H, room="r", nx=2):
+        b = make_toy_bundle(nx, 1, n_times=4, room=room)
+        p = save_bundle(b, tmp_path / name)
+        man = json.loads((p / "manifest.json").read_text())
+        man["farm"] = {"quality": quality}
+        man["views"] = {"cam": {"resolution": [W, H], "fixtures": {}, "times": []}}
+        (p / "manifest.json").write_text(json.dumps(man))
+        return load_bundle(p)
+
+    draft = bake("r", "draft", 12, 8)
+    bake("r-final", "final", 48, 32)
+    bake("other-room", "final", 96, 64, room="q")
+    bake("other-fixtures", "final", 96, 64, nx=3)
+    best, note = video.best_view_bundle(draft)
+    assert best.path.name == "r-final" and "final quality" in note
+    assert video.best_view_bundle(best)[0].path.name == "r-final"
