@@ -13,12 +13,14 @@ import argparse
 import sys
 
 from . import __version__
+from .bench import cli as bench_cli
 from .bundle.errors import UserError
 from .demo import cli as demo_cli
 from .farm import cli as farm_cli
 from .farm.validation import cli as validation_cli
 from .scenario import cli as scenario_cli
 from .sensor_models import cli as sensor_models_cli
+from .serve import cli as serve_cli
 
 #: Command modules in the order ``--help`` lists them.
 COMMAND_MODULES = (
@@ -27,6 +29,8 @@ COMMAND_MODULES = (
     sensor_models_cli,    # calibrate
     validation_cli,       # validate
     demo_cli,             # demo, report
+    serve_cli,            # serve
+    bench_cli,            # bench
 )
 
 

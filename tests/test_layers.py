@@ -25,6 +25,8 @@ ALLOWED: dict[str, set[str]] = {
     "farm": {"", "bundle"},
     "addon": {"", "bundle", "controller", "sensor_models", "scenario", "farm"},
     "demo": {"", "bundle", "controller", "sensor_models", "scenario", "farm"},
+    "serve": {"", "bundle", "controller", "sensor_models", "scenario"},
+    "bench": {"", "bundle", "controller", "serve"},
 }
 #: the only packages that may import bpy
 BPY_PACKAGES = {"addon", "farm"}
