@@ -293,6 +293,19 @@ def create_app(cases: dict[str, TestCase] | None = None, *, token: str | None = 
     async def validation_error(request: Request, exc: RequestValidationError):
         return reply(400, f"bad request: {exc.errors()[:1]}")
 
+    generated = app.openapi
+
+    def openapi() -> dict:
+        """FastAPI's document without its 422 answers: bad input here is a 400."""
+        doc = generated()
+        for ops in doc.get("paths", {}).values():
+            for op in ops.values():
+                op.get("responses", {}).pop("422", None)
+        for name in ("HTTPValidationError", "ValidationError"):
+            doc.get("components", {}).get("schemas", {}).pop(name, None)
+        return doc
+
+    app.openapi = openapi
     return ASGIApp(app, BenchMiddleware(app, token))
 
 

@@ -1,0 +1,75 @@
+"""Clients in other languages complete a scenario against a running server: a POSIX shell
+script (curl + jq) and a Node.js script (built-in fetch). Both run the same room-level
+dimmer; their KPIs must equal that dimmer run here in Python on the same test case."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from lightloop.serve.testcase import TestCase
+from lightloop.serve.testrun import TestRun
+
+EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
+STEP = 3600
+
+
+def dimmer_in_python(case: TestCase) -> dict:
+    """The scripts' controller: one level for every channel, L <- clip(L + 0.5 (sp - y) / sp)."""
+    run = TestRun(case, "ref")
+    pts = case.points
+    sp = float(np.mean(case.y_des))
+    run.set_step({"step": STEP})
+    y = run.initialize({"start_time": 0, "warmup_period": 0})[1]
+    level = 0.5
+    while y:
+        ybar = sum(y[k] for k in pts.y_names) / len(pts.y_names)
+        level = min(1.0, max(0.0, level + 0.5 * (sp - ybar) / sp))
+        body = dict.fromkeys(pts.u_names, level)
+        body.update(dict.fromkeys(pts.a_names, 1))
+        y = run.advance(body, 0.0)[1]
+    return run.kpis()[1]
+
+
+def check(out: str, ref: dict):
+    kpi = json.loads(out.strip().splitlines()[-1])
+    assert kpi["n_advances"] == 24 and kpi["elapsed_s"] == 24 * 3600
+    for k in ("energy_kwh", "rms_rel_error", "brightness_spread", "hours_below_max", "slew_max"):
+        assert kpi[k] == pytest.approx(ref[k], rel=1e-12, abs=1e-15), k
+
+
+@pytest.fixture(scope="module")
+def reference(scenarios):
+    return dimmer_in_python(TestCase.from_scenario(scenarios["small"]))
+
+
+def test_the_shell_client_completes_a_scenario(server, reference):
+    missing = [t for t in ("sh", "curl", "jq") if shutil.which(t) is None]
+    if missing:
+        pytest.skip(f"the shell client needs {', '.join(missing)} (Debian packages curl and jq)")
+    r = subprocess.run(["sh", str(EXAMPLES / "shell" / "run_scenario.sh"), server.url, "small",
+                        str(STEP)], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    check(r.stdout, reference)
+
+
+def test_the_node_client_completes_a_scenario(server, reference):
+    if shutil.which("node") is None:
+        pytest.skip("the Node client needs node (18 or later, for its built-in fetch)")
+    r = subprocess.run(["node", str(EXAMPLES / "node" / "run_scenario.mjs"), server.url, "small",
+                        str(STEP)], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    check(r.stdout, reference)
+
+
+def test_the_shell_client_stops_on_an_error_with_the_servers_message(server):
+    if any(shutil.which(t) is None for t in ("sh", "curl", "jq")):
+        pytest.skip("needs sh, curl and jq")
+    r = subprocess.run(["sh", str(EXAMPLES / "shell" / "run_scenario.sh"), server.url, "no-case"],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 1 and "HTTP 404" in r.stderr and "no test case 'no-case'" in r.stderr
