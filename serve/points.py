@@ -138,23 +138,23 @@ class Points:
         ``_activate = 1`` is kept by the baseline law (noted in the warning).
         """
         n3 = 3 * self.N
-        vals = np.zeros(n3)
-        given = np.zeros(n3, dtype=bool)
-        active = np.zeros(n3, dtype=bool)
-        for key, v in body.items():
-            if key == "time" or v is None:
-                continue
-            c = self._input.get(key)
-            if c is None:
-                raise RequestError(
-                    f"advance: unknown input {key!r}{did_you_mean(key, self._input, 'inputs are e.g.')}; "
-                    f"GET /inputs/{{testid}} lists the {2 * n3} inputs (<fixture>_<r|g|b>_u and _activate)")
-            kind, i = c
-            if kind == "u":
-                vals[i] = _number(key, v)
-                given[i] = True
-            else:
-                active[i] = _flag(key, v)
+        unknown = body.keys() - self._input.keys() - {"time"}
+        if unknown:
+            key = sorted(unknown)[0]
+            raise RequestError(
+                f"advance: unknown input {key!r}{did_you_mean(key, self._input, 'inputs are e.g.')}; "
+                f"GET /inputs/{{testid}} lists the {2 * n3} inputs (<fixture>_<r|g|b>_u and _activate)")
+        us = [body.get(n) for n in self.u_names]
+        acts = [body.get(n) for n in self.a_names]
+        given = np.array([v is not None for v in us])
+        if all(type(v) is float or type(v) is int for v in us if v is not None):  # the usual case
+            vals = np.array([0.0 if v is None else v for v in us], dtype=float)
+            if not (np.all(np.isfinite(vals)) and vals.min() >= 0.0 and vals.max() <= 1.0):
+                bad = int(np.flatnonzero(~(np.isfinite(vals) & (vals >= 0) & (vals <= 1)))[0])
+                _number(self.u_names[bad], us[bad])  # raises with the input's name
+        else:
+            vals = np.array([0.0 if v is None else _number(n, v) for n, v in zip(self.u_names, us)])
+        active = np.array([False if v is None else _flag(n, v) for n, v in zip(self.a_names, acts)])
         missing = active & ~given
         if missing.any():
             i = int(np.flatnonzero(missing)[0])
