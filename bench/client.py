@@ -60,14 +60,6 @@ class BenchClient:
             raise BenchClientError(r.status_code, msg, route)
         return data["payload"] if envelope else data
 
-    def last_server_ms(self, response: httpx.Response) -> float | None:
-        """The ``Server-Timing: app;dur=`` of a response, in ms."""
-        h = response.headers.get("server-timing", "")
-        for part in h.split(","):
-            if "dur=" in part:
-                return float(part.split("dur=")[1].split(";")[0])
-        return None
-
     def version(self) -> str:
         return self.call("GET", "/version")["version"]
 

@@ -52,8 +52,9 @@ def pure_advance_ms(bundle: str, body: dict, n: int = 300) -> float:
     return 1e3 * float(np.median(ts))
 
 
-def client(url: str, testcase: str, n: int, body_of, barrier, deadline: float, out: dict) -> None:
-    srv, rtt, errors = [], [], []
+def client(url: str, testcase: str, n: int, body_of, barrier, done, release, deadline: float,
+           out: dict) -> None:
+    srv, cpu, rtt, errors = [], [], [], []
     try:
         with httpx.Client(base_url=url, timeout=30.0) as c:
             testid = c.post(f"/testcases/{testcase}/select").json()["testid"]
@@ -68,7 +69,16 @@ def client(url: str, testcase: str, n: int, body_of, barrier, deadline: float, o
                 if r.status_code != 200 or not r.json()["payload"]:
                     errors.append(f"HTTP {r.status_code}: {r.text[:120]}")
                     continue
-                srv.append(float(r.headers["server-timing"].split("dur=")[1]))
+                timing = dict(part.strip().split(";dur=")
+                              for part in r.headers["server-timing"].split(","))
+                srv.append(float(timing["app"]))
+                cpu.append(float(timing["cpu"]))
+            out.update(srv=srv, cpu=cpu, rtt=rtt, errors=errors)
+            try:  # every run still held: the main thread reads the server's memory now
+                done.wait(timeout=max(1.0, deadline - time.monotonic() + 30))
+            except threading.BrokenBarrierError:
+                pass
+            release.wait(timeout=60)
             c.put(f"/stop/{testid}")
     except Exception as e:  # a failed client is an error of the run, not a crash of the benchmark
         errors.append(f"{type(e).__name__}: {e}")
@@ -76,7 +86,7 @@ def client(url: str, testcase: str, n: int, body_of, barrier, deadline: float, o
             barrier.abort()
         except threading.BrokenBarrierError:
             pass
-    out.update(srv=srv, rtt=rtt, errors=errors)
+    out.update(srv=srv, cpu=cpu, rtt=rtt, errors=errors)
 
 
 def main(argv=None) -> int:
@@ -121,11 +131,14 @@ def main(argv=None) -> int:
                     stop.wait(0.2)
 
             barrier = threading.Barrier(args.clients + 1)
+            done = threading.Barrier(args.clients + 1)
+            release = threading.Event()
             deadline = time.monotonic() + args.max_seconds
             outs = [{} for _ in range(args.clients)]
             threads = [threading.Thread(target=client, args=(srv.url, case.name, args.advances,
                                                              lambda i, k=k: bodies[(i + 7 * k) % 64],
-                                                             barrier, deadline, outs[k]))
+                                                             barrier, done, release, deadline,
+                                                             outs[k]))
                        for k in range(args.clients)]
             for t in threads:
                 t.start()
@@ -136,14 +149,20 @@ def main(argv=None) -> int:
             rss_start = rss_bytes(srv.pid)
             t0 = time.monotonic()
             threading.Thread(target=sampler, daemon=True).start()
-            for t in threads:
-                t.join(max(1.0, deadline - time.monotonic() + 30))
+            try:
+                done.wait(timeout=max(1.0, deadline - time.monotonic() + 30))
+            except threading.BrokenBarrierError:
+                pass
             wall = time.monotonic() - t0
             stop.set()
-            rss_end = rss_bytes(srv.pid)
+            rss_end = rss_bytes(srv.pid)  # every run still held
             alive = srv.alive()
+            release.set()
+            for t in threads:
+                t.join(60)
 
     srv_ms = np.concatenate([np.asarray(o.get("srv", []), float) for o in outs])
+    cpu_ms = np.concatenate([np.asarray(o.get("cpu", []), float) for o in outs])
     rtt_ms = 1e3 * np.concatenate([np.asarray(o.get("rtt", []), float) for o in outs])
     errors = [e for o in outs for e in o.get("errors", ["client did not finish"])]
     n_ok = srv_ms.size
@@ -157,10 +176,14 @@ def main(argv=None) -> int:
     print(f"server-side latency: p50 {p50:.3f} ms, p99 {p99:.3f} ms  "
           f"(p99 = {p99 / P99_TARGET_MS:.2f} x the {P99_TARGET_MS:g} ms target; "
           f"p50 = {p50 / ref_ms:.1f} x the pure advance)")
+    if cpu_ms.size:
+        q50, q99 = np.percentile(cpu_ms, [50, 99])
+        print(f"server CPU per answer: p50 {q50:.3f} ms, p99 {q99:.3f} ms (the wall time above less "
+              "the time the server waited for a core on this shared machine)")
     print(f"client round trip:   p50 {c50:.3f} ms, p99 {c99:.3f} ms (client threads share one "
           "interpreter: this includes their own JSON work)")
     print(f"server memory: {rss_start / 2 ** 20:.1f} MiB with every run selected, "
-          f"{rss_end / 2 ** 20:.1f} MiB at the end (growth {growth_mib:+.1f} MiB, "
+          f"{rss_end / 2 ** 20:.1f} MiB after the last advance (growth {growth_mib:+.1f} MiB, "
           f"peak {peak / 2 ** 20:.1f} MiB); server process alive to the end: {alive}")
     ok = not errors and alive and p99 < P99_TARGET_MS and growth_mib < args.flat_mib
     print("PASS" if ok else "FAIL: " + "; ".join(

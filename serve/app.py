@@ -13,8 +13,10 @@ advance costs one plant reading and one law update per tick it crosses (microsec
 60-fixture room), so a long step blocks the loop only for as long as it takes.
 
 A pure-ASGI middleware checks the bearer token (when the server has one) and adds a
-``Server-Timing: app;dur=<ms>`` header to every answer (time from the request's arrival to
-the answer's start: what the load benchmark reports as server-side latency).
+``Server-Timing: app;dur=<ms>, cpu;dur=<ms>`` header to every answer: the wall time from
+the request's arrival to the answer's start (what the load benchmark reports as
+server-side latency) and the CPU time the server's thread spent on it in that time (on a
+shared machine the difference is time the process waited for a core).
 """
 
 from __future__ import annotations
@@ -25,6 +27,8 @@ import json
 import logging
 import math
 import time
+
+import orjson
 from contextlib import asynccontextmanager
 from typing import Any, Callable
 
@@ -54,12 +58,15 @@ def _clean(x: Any) -> Any:
 
 
 def json_response(obj: Any, status: int = 200, headers: dict | None = None) -> Response:
+    """``obj`` as JSON; orjson writes each float's shortest repr that reads back exactly
+    (a state payload is ~1,000 numbers: 10x faster than the standard library), and NaN or
+    infinities as null."""
     try:
-        body = json.dumps(obj, allow_nan=False, separators=(",", ":"))
-    except ValueError:
-        body = json.dumps(_clean(obj), allow_nan=False, separators=(",", ":"))
-    return Response(body.encode(), status_code=status, media_type="application/json",
-                    headers=headers)
+        body = orjson.dumps(obj, option=orjson.OPT_SERIALIZE_NUMPY)
+    except TypeError:  # something orjson does not know: plain Python
+        body = json.dumps(_clean(obj), allow_nan=False, separators=(",", ":"),
+                          default=float).encode()
+    return Response(body, status_code=status, media_type="application/json", headers=headers)
 
 
 def reply(status: int, message: str, payload: Any = None, headers: dict | None = None) -> Response:
@@ -77,7 +84,7 @@ class BenchMiddleware:
     async def __call__(self, scope, receive, send):
         if scope["type"] != "http":
             return await self.app(scope, receive, send)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         if self.token is not None:
             got = dict(scope.get("headers") or []).get(b"authorization", b"")
             if not hmac.compare_digest(got, b"Bearer " + self.token):
@@ -89,9 +96,10 @@ class BenchMiddleware:
         async def timed_send(message):
             if message["type"] == "http.response.start":
                 ms = (time.perf_counter() - t0) * 1e3
+                cpu = (time.thread_time() - c0) * 1e3
                 message = dict(message)
                 message["headers"] = list(message.get("headers", [])) + [
-                    (b"server-timing", f"app;dur={ms:.3f}".encode())]
+                    (b"server-timing", f"app;dur={ms:.3f}, cpu;dur={cpu:.3f}".encode())]
             await send(message)
 
         return await self.app(scope, receive, timed_send)

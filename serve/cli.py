@@ -125,6 +125,7 @@ def bind(host: str, port: int) -> socket.socket:
 
 
 def _serve(args) -> int:
+    import threadpoolctl
     import uvicorn
 
     from .app import create_app
@@ -142,11 +143,15 @@ def _serve(args) -> int:
     print(f"lightloop serve: listening on http://{shown}:{port} (test cases: {', '.join(cases)}; "
           "API docs at /docs; Ctrl-C stops)", flush=True)
     app = create_app(cases, token=token, limits=limits)
+    # One BLAS thread: the server's products are 3M x 3N mat-vecs (microseconds), and waking
+    # a second BLAS thread between them costs milliseconds on a busy machine.
+    blas = threadpoolctl.threadpool_limits(1, user_api="blas")
     config = uvicorn.Config(app, log_level="warning", access_log=False, lifespan="on")
     server = uvicorn.Server(config)
     try:
         server.run(sockets=[sock])
     finally:
         sock.close()
+        blas.restore_original_limits()
     print("lightloop serve: stopped", file=sys.stderr)
     return 0

@@ -50,6 +50,9 @@ class Points:
         self._fixture_channel = [(f, _CH.get(c, c)) for f in self.fixture_ids for c in ch]
         self._sensor_channel = [(s, _CH.get(c, c)) for s in self.sensor_ids for c in ch]
         self.y_des = np.asarray(y_des, dtype=float)
+        tail = [self.power] + self.u_names + self.a_names + ["time"]
+        self._state_keys = {False: self.y_names + self.lux_names + tail,
+                            True: self.y_names + self.lux_names + self.d_names + self.dlux_names + tail}
         self._column = {"time": ("time", 0), self.power: ("power", 0)}
         for kind, names in (("u", self.u_names), ("a", self.a_names), ("y", self.y_names),
                             ("lux", self.lux_names), ("d", self.d_names),
@@ -104,16 +107,12 @@ class Points:
     def state(self, time: float, u: np.ndarray, active: np.ndarray, y: np.ndarray,
               d: np.ndarray, power: float, daylight_readings: bool) -> dict:
         lpu = self.lux_per_unit
-        out = dict(zip(self.y_names, y.tolist()))
-        out.update(zip(self.lux_names, (y * lpu).tolist()))
+        keys = self._state_keys[daylight_readings]
+        vals = y.tolist() + (y * lpu).tolist()
         if daylight_readings:
-            out.update(zip(self.d_names, d.tolist()))
-            out.update(zip(self.dlux_names, (d * lpu).tolist()))
-        out[self.power] = float(power)
-        out.update(zip(self.u_names, u.tolist()))
-        out.update(zip(self.a_names, active.astype(int).tolist()))
-        out["time"] = float(time)
-        return out
+            vals += d.tolist() + (d * lpu).tolist()
+        vals += [float(power)] + u.tolist() + active.astype(int).tolist() + [float(time)]
+        return dict(zip(keys, vals))
 
     # ---- lookups -------------------------------------------------------------------------
     def column(self, name, *, daylight_readings: bool = True, where: str = "point_names"):
