@@ -44,13 +44,15 @@ class ServerProcess:
         env.setdefault("PYTHONUNBUFFERED", "1")
         self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                      text=True, env=env, cwd=self.cwd)
-        threading.Thread(target=self._drain_stderr, daemon=True).start()
+        drain = threading.Thread(target=self._drain_stderr, daemon=True)
+        drain.start()
         line = self._first_line()
         m = _LISTEN.search(line or "")
         if not m:
             self.stop()
-            raise ServerError(f"lightloop serve did not start: {line!r} "
-                              f"{' | '.join(self.stderr_lines[-5:])}")
+            drain.join(5.0)
+            said = " | ".join(x for x in [(line or "").strip()] + self.stderr_lines[-3:] if x)
+            raise ServerError(f"lightloop serve did not start ({said or 'no output'})")
         self.url = m.group(1)
         threading.Thread(target=self._drain_stdout, daemon=True).start()
         return self

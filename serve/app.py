@@ -162,19 +162,20 @@ def create_app(cases: dict[str, TestCase] | None = None, *, token: str | None = 
     app.state.registry = reg
 
     async def handle(request: Request, action: Callable, *, body: bool | str = False,
-                     run_id: str | None = None, mark: bool = False) -> Response:
-        """Read the body, run ``action``, and answer; every error becomes its answer."""
-        arrival = time.perf_counter()
+                     run_id: str | None = None, arrival: bool = False,
+                     starts_clock: bool = False) -> Response:
+        """Read the body, call ``action(run, body[, arrival time])``, answer; every error
+        becomes its answer. ``starts_clock``: the answer starts the client controller's
+        time (the ``ctrl_time`` KPIs: until its next advance arrives)."""
+        t_arrival = time.perf_counter()
         try:
             data = await read_json(request, limits.max_body_bytes, required=body == "required") \
                 if body else None
             run = reg.get(run_id) if run_id is not None else None
-            args = [a for a in (run, data) if a is not None]
-            if run is not None and mark == "advance":
-                args.append(arrival)
+            args = [a for a in (run, data) if a is not None] + ([t_arrival] if arrival else [])
             message, payload = action(*args)
             resp = reply(200, message, payload)
-            if run is not None and mark:
+            if run is not None and starts_clock:
                 run.mark_response()
             return resp
         except RequestError as e:
@@ -234,7 +235,7 @@ def create_app(cases: dict[str, TestCase] | None = None, *, token: str | None = 
            "Restart the run at start_time after warmup_period s of the baseline law", "initialize")
     async def initialize(testid: str, request: Request):
         return await handle(request, lambda r, b: r.initialize(b), body="required", run_id=testid,
-                            mark=True)
+                            starts_clock=True)
 
     @route("get", "/step/{testid}", T_SET, "The communication step (s)")
     async def get_step(testid: str, request: Request):
@@ -252,7 +253,7 @@ def create_app(cases: dict[str, TestCase] | None = None, *, token: str | None = 
            "Change the scenario (period, noise, effects, daylight); restarts the run", "scenario")
     async def set_scenario(testid: str, request: Request):
         return await handle(request, lambda r, b: r.set_scenario(b), body="required",
-                            run_id=testid, mark=True)
+                            run_id=testid, starts_clock=True)
 
     @route("get", "/inputs/{testid}", T_MAN, "Input points (F_c_u, F_c_activate) and metadata")
     async def inputs(testid: str, request: Request):
@@ -275,7 +276,7 @@ def create_app(cases: dict[str, TestCase] | None = None, *, token: str | None = 
            "Apply the inputs for one step and answer the measurements at its end", "advance")
     async def advance(testid: str, request: Request):
         return await handle(request, lambda r, b, t: r.advance(b, t), body=True, run_id=testid,
-                            mark="advance")
+                            arrival=True, starts_clock=True)
 
     @route("put", "/results/{testid}", T_EXE, "Time series of chosen points", "results")
     async def results(testid: str, request: Request):

@@ -188,3 +188,19 @@ def test_answers_are_enveloped_and_timed(http):
     fp = ok(http.get(f"/forecast_points/{t}"))
     assert "S01_r_d" in fp and "S01_r_dlux" in fp
     ok(http.put(f"/stop/{t}"))
+
+
+def test_the_controllers_time_is_measured_between_calls(http):
+    """A client that thinks for 50 ms after each answer shows at least that per step."""
+    import time
+
+    t = select(http)
+    ok(http.put(f"/step/{t}", json={"step": 3600}))
+    for _ in range(4):
+        ok(http.post(f"/advance/{t}", json={}))
+        time.sleep(0.05)
+    ok(http.post(f"/advance/{t}", json={}))
+    k = ok(http.get(f"/kpi/{t}"))
+    assert k["ctrl_time_mean_s"] >= 0.05 * 4 / 5 and k["ctrl_time_max_s"] >= 0.05
+    assert k["time_rat"] == pytest.approx(k["ctrl_time_mean_s"] / 3600)
+    ok(http.put(f"/stop/{t}"))
