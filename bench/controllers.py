@@ -153,26 +153,33 @@ class PIDimmer(_PerFixture):
 
 
 class OnOff(_PerFixture):
-    """Per-fixture on/off with a deadband ``delta``.
+    """Per-fixture on/off with a deadband ``delta`` and a minimum dwell time.
 
     A fixture that is on (at its setpoint command) switches off when its sensor would still
     read ``(1 + delta) Y_sp`` without it (``Y_n - own_n >= (1 + delta) Y_sp,n``, ``own_n`` its
     own contribution at the setpoint); one that is off switches on when its sensor reads
-    below ``(1 - delta) Y_sp,n``.
+    below ``(1 - delta) Y_sp,n``. As commercial photosensor switches do, a fixture keeps its
+    state for at least ``dwell_s`` seconds after switching (neighbours switching change each
+    other's readings; without a dwell time they can chatter).
     """
 
     name = "onoff"
     label = "on/off with deadband"
 
-    def __init__(self, info: CaseInfo, deadband: float = 0.1):
+    def __init__(self, info: CaseInfo, deadband: float = 0.1, dwell_s: float = 300.0):
         super().__init__(info)
         self.delta = float(deadband)
+        self.dwell = float(dwell_s)
         self.on = np.ones(len(self.pair), dtype=bool)
+        self.since = np.full(len(self.pair), -np.inf)
 
     def compute(self, state: dict) -> dict:
         Y = self.luminance(state)
-        off = self.on & (Y - self.own_sp >= (1 + self.delta) * self.Y_sp)
-        on = ~self.on & (Y < (1 - self.delta) * self.Y_sp)
+        t = float(state["time"])
+        free = t - self.since >= self.dwell
+        off = free & self.on & (Y - self.own_sp >= (1 + self.delta) * self.Y_sp)
+        on = free & ~self.on & (Y < (1 - self.delta) * self.Y_sp)
+        self.since[off | on] = t
         self.on = (self.on & ~off) | on
         return self.info.inputs(np.where(self.on[:, None], self.usp, 0.0).reshape(-1))
 

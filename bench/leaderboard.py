@@ -67,6 +67,7 @@ def _plot_png(case: str, runs: list[RunResult]) -> bytes:
               title="relative setpoint error")
     ax[2].set(xlabel="RMS relative setpoint error", ylabel="% of full output",
               title="energy vs tracking")
+    ax[2].margins(0.25)
     ax[0].legend(fontsize=7)
     fig.suptitle(case)
     fig.tight_layout()

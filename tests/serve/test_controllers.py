@@ -53,8 +53,10 @@ def test_the_papers_law_as_a_client_equals_simulate(server, scenarios, which):
     idx = np.searchsorted(t, ends - 1e-6)
     U = np.array([res[n] for n in info.names.u_names]).T[idx]
     Y = np.array([res[n] for n in info.names.y_names]).T[idx]
-    # JSON carries floats exactly (repr round-trips), so the general path is matched bit for bit
-    assert np.array_equal(U, ref.u) and np.array_equal(Y, ref.y)
+    # JSON carries floats exactly (shortest round-trip repr); what is left is float rounding
+    # in BLAS, whose sums depend on its threads and kernels (the server runs one thread)
+    assert np.abs(U - ref.u).max() <= 1e-12
+    assert np.abs(Y - ref.y).max() <= 1e-12 * np.abs(ref.y).max()
 
 
 def test_three_controllers_run_a_day_and_the_bench_writes_the_leaderboard(scenarios, tmp_path):
@@ -135,7 +137,8 @@ def test_conference60_day_if_baked(tmp_path):
         g = case.base_day.grid
         t = np.asarray(res["time"])
         idx = np.searchsorted(t, np.array([g.time(s * (K + 1) + K) for s in range(g.T)]) - 1e-6)
-        assert np.array_equal(np.array([res[n] for n in info.names.y_names]).T[idx], ref.y)
+        Y = np.array([res[n] for n in info.names.y_names]).T[idx]
+        assert np.abs(Y - ref.y).max() <= 1e-12 * np.abs(ref.y).max()
         with BenchClient(srv.url) as c:
             for cls in (PaperLaw, PIDimmer, OnOff):
                 r = run_controller(c, "conf", cls, results=False)
