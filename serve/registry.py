@@ -82,7 +82,13 @@ class Registry:
                 f"{self.limits.max_tests}); stop one with PUT /stop/{{testid}} or wait for an idle "
                 f"one to expire ({self.limits.idle_timeout_s:g} s without a request)", status=503)
         testid = str(uuid.uuid4())
-        self.runs[testid] = TestRun(case, testid, max_bytes=self.limits.max_run_bytes)
+        try:
+            run = TestRun(case, testid, max_bytes=self.limits.max_run_bytes)
+        except RequestError as e:  # the default period and step do not fit the budget
+            raise RequestError(f"test case {name!r} does not fit the server's memory limit per "
+                               f"run at its default step: {e}; restart the server with a larger "
+                               "--max-run-mib", status=503) from None
+        self.runs[testid] = run
         self.seen[testid] = self.clock()
         return testid
 

@@ -33,6 +33,7 @@ import numpy as np
 
 from ..bundle import Bundle, BundleError
 from ..controller.core import energy_weights
+from ..controller.energy import parse_clock
 from ..controller.loop import LinearPlant, seconds_from_times
 from ..scenario.simulate import time_axis
 from ..scenario.spec import (Scenario, ScenarioError, _open_override, _setpoint, _y_des,
@@ -74,8 +75,8 @@ class Day:
     def clock_seconds(self, hhmm: str) -> float:
         """Seconds from the day's first time to local clock time ``hhmm`` that day."""
         t0 = _dt.datetime.fromisoformat(self.times[0])
-        h, m = (int(x) for x in hhmm.split(":")[:2])
-        at = t0.replace(hour=h, minute=m, second=0, microsecond=0)
+        c = parse_clock(hhmm)
+        at = t0.replace(hour=c.hour, minute=c.minute, second=c.second, microsecond=0)
         return (at - t0).total_seconds()
 
     def iso(self, seconds: float) -> str | None:
@@ -216,9 +217,6 @@ class TestCase:
         if len(D) < T:  # a SensorPlant holds the last step beyond its daylight
             D = np.vstack([D, np.repeat(D[-1:], T - len(D), axis=0)])
         return D[:T]
-
-    def clock_window(self) -> tuple[str, str] | None:
-        return tuple(self.window) if self.window else None
 
 
 def _spec_of(bundle: str) -> str:

@@ -123,7 +123,7 @@ class TestRun:
             raise RequestError(
                 f"step {self.step:g} s over the period {self.start:g}..{self.end:g} s needs "
                 f"{rows} result rows ({need / 2 ** 20:.1f} MiB); a test run may keep "
-                f"{per} rows ({self.max_bytes / 2 ** 20:.0f} MiB, the server's --max-run-mib): "
+                f"{per} rows ({self.max_bytes / 2 ** 20:.1f} MiB, the server's --max-run-mib): "
                 "use a longer step (PUT /step) or a shorter time_period (PUT /scenario)",
                 status=400)
         n3, m3 = 3 * self.case.N, 3 * self.case.M
@@ -218,12 +218,13 @@ class TestRun:
                 f"of {warm:g}s.", self._state())
 
     def _guarded(self, action, settings: Settings) -> None:
-        """Apply ``settings`` and run ``action``; on a RequestError restore everything."""
+        """Apply ``settings`` and run ``action``; if it fails, restore the run as it was (every
+        step of a reset rebinds attributes, none changes an object in place)."""
         saved = dict(self.__dict__)
         self.settings = settings
         try:
             action()
-        except RequestError:
+        except Exception:
             self.__dict__.clear()
             self.__dict__.update(saved)
             raise

@@ -87,3 +87,14 @@ def test_two_scenarios_with_one_name_are_refused(capsys, tmp_path):
     rc, err = serve_cli(capsys, "--scenario", str(tmp_path / "a" / "same.toml"),
                         "--scenario", str(tmp_path / "b" / "same.toml"))
     assert rc == 2 and "second test case named 'same'" in err
+
+
+def test_a_test_case_too_big_for_the_memory_limit_is_refused_at_select():
+    from lightloop.serve.errors import RequestError
+    from lightloop.serve.registry import Limits, Registry
+    from lightloop.serve.testcase import TestCase
+
+    reg = Registry({"t": TestCase.from_bundle("toy:6x10")}, Limits(max_run_bytes=100_000))
+    with pytest.raises(RequestError, match="--max-run-mib") as e:
+        reg.select("t")
+    assert e.value.status == 503 and not reg.runs
