@@ -73,3 +73,32 @@ def test_the_shell_client_stops_on_an_error_with_the_servers_message(server):
     r = subprocess.run(["sh", str(EXAMPLES / "shell" / "run_scenario.sh"), server.url, "no-case"],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 1 and "HTTP 404" in r.stderr and "no test case 'no-case'" in r.stderr
+
+
+def test_the_clients_send_the_token(scenarios, reference, tmp_path):
+    """Against a server with --token-file, both scripts pass LIGHTLOOP_TOKEN and finish the
+    same run; without it the server refuses them."""
+    import os
+
+    from lightloop.bench.server import ServerProcess
+
+    tok = tmp_path / "token"
+    tok.write_text("tok-" + "x" * 20)
+    cmds = []
+    if all(shutil.which(t) for t in ("sh", "curl", "jq")):
+        cmds.append(["sh", str(EXAMPLES / "shell" / "run_scenario.sh")])
+    if shutil.which("node"):
+        cmds.append(["node", str(EXAMPLES / "node" / "run_scenario.mjs")])
+    if not cmds:
+        pytest.skip("needs sh, curl and jq, or node")
+    with ServerProcess(["--scenario", str(scenarios["small"]), "--token-file", str(tok)]) as srv:
+        for cmd in cmds:
+            env = dict(os.environ, LIGHTLOOP_TOKEN=tok.read_text())
+            r = subprocess.run(cmd + [srv.url, "small", str(STEP)], capture_output=True, text=True,
+                               timeout=300, env=env)
+            assert r.returncode == 0, r.stderr
+            check(r.stdout, reference)
+            env.pop("LIGHTLOOP_TOKEN")
+            r = subprocess.run(cmd + [srv.url, "small", str(STEP)], capture_output=True, text=True,
+                               timeout=120, env=env)
+            assert r.returncode == 1 and "401" in r.stderr
