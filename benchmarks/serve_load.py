@@ -31,6 +31,7 @@ from pathlib import Path
 
 import httpx
 import numpy as np
+import orjson
 
 from lightloop.bench.server import ServerProcess, rss_bytes
 from lightloop.bundle import save_bundle
@@ -39,6 +40,7 @@ from lightloop.serve.testcase import TestCase
 from lightloop.serve.testrun import TestRun
 
 P99_TARGET_MS = 10.0
+JSON = {"Content-Type": "application/json"}
 
 
 def pure_advance_ms(bundle: str, body: dict, n: int = 300) -> float:
@@ -64,9 +66,10 @@ def client(url: str, testcase: str, n: int, body_of, barrier, done, release, dea
                     errors.append("stopped by --max-seconds")
                     break
                 t = time.perf_counter()
-                r = c.post(f"/advance/{testid}", json=body_of(i))
+                r = c.post(f"/advance/{testid}", content=body_of(i), headers=JSON)
+                answer = orjson.loads(r.content)
                 rtt.append(time.perf_counter() - t)
-                if r.status_code != 200 or not r.json()["payload"]:
+                if r.status_code != 200 or not answer["payload"]:
                     errors.append(f"HTTP {r.status_code}: {r.text[:120]}")
                     continue
                 timing = dict(part.strip().split(";dur=")
@@ -111,13 +114,15 @@ def main(argv=None) -> int:
         names = case.points
         rng = np.random.default_rng(0)
         levels = rng.uniform(0.0, 1.0, (64, len(names.u_names))).round(6)
-        bodies = []
+        bodies = []  # encoded once: the clients' own JSON work would compete for the 2 cores
         for lv in levels:
             body = dict(zip(names.u_names, lv.tolist()))
             body.update(dict.fromkeys(names.a_names, 1))
             bodies.append(body)
+        encoded = [orjson.dumps(b) for b in bodies]
         print(f"lightloop serve load benchmark: {args.clients} clients x {args.advances} advances; "
-              f"{room}; {os.cpu_count()} CPUs (a shared machine: other work runs beside it)")
+              f"{room}; {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f} at the start "
+              "(other work on this machine competes for them)")
         ref_ms = pure_advance_ms(bundle, bodies[0])
         print(f"reference: TestRun.advance without HTTP, median {ref_ms:.3f} ms (this process)")
 
@@ -136,7 +141,7 @@ def main(argv=None) -> int:
             deadline = time.monotonic() + args.max_seconds
             outs = [{} for _ in range(args.clients)]
             threads = [threading.Thread(target=client, args=(srv.url, case.name, args.advances,
-                                                             lambda i, k=k: bodies[(i + 7 * k) % 64],
+                                                             lambda i, k=k: encoded[(i + 7 * k) % 64],
                                                              barrier, done, release, deadline,
                                                              outs[k]))
                        for k in range(args.clients)]
@@ -180,11 +185,15 @@ def main(argv=None) -> int:
         q50, q99 = np.percentile(cpu_ms, [50, 99])
         print(f"server CPU per answer: p50 {q50:.3f} ms, p99 {q99:.3f} ms (the wall time above less "
               "the time the server waited for a core on this shared machine)")
-    print(f"client round trip:   p50 {c50:.3f} ms, p99 {c99:.3f} ms (client threads share one "
-          "interpreter: this includes their own JSON work)")
+    print(f"client round trip:   p50 {c50:.3f} ms, p99 {c99:.3f} ms (the {args.clients} client "
+          "threads share one interpreter: this includes waiting for one another)")
     print(f"server memory: {rss_start / 2 ** 20:.1f} MiB with every run selected, "
           f"{rss_end / 2 ** 20:.1f} MiB after the last advance (growth {growth_mib:+.1f} MiB, "
           f"peak {peak / 2 ** 20:.1f} MiB); server process alive to the end: {alive}")
+    print(f"load average at the end: {os.getloadavg()[0]:.1f}")
+    if cpu_ms.size and not p99 < P99_TARGET_MS and q99 < P99_TARGET_MS:
+        print(f"the server's own work meets the target (CPU p99 {q99:.3f} ms); the wall-time p99 "
+              "is time spent waiting for a core on this machine")
     ok = not errors and alive and p99 < P99_TARGET_MS and growth_mib < args.flat_mib
     print("PASS" if ok else "FAIL: " + "; ".join(
         x for x, bad in (("errors", bool(errors)), ("server died", not alive),
