@@ -161,6 +161,11 @@ def create_app(cases: dict[str, TestCase] | None = None, *, token: str | None = 
                   description=describe(), redoc_url=None)
     app.state.registry = reg
 
+    def internal_error(request: Request, e: Exception) -> Response:
+        log.exception("internal error on %s %s", request.method, request.url.path)
+        return reply(500, f"internal error ({type(e).__name__}: {e}); the test run is unchanged "
+                          "where the error came before any change; please report it")
+
     async def handle(request: Request, action: Callable, *, body: bool | str = False,
                      run_id: str | None = None, arrival: bool = False,
                      starts_clock: bool = False) -> Response:
@@ -181,9 +186,7 @@ def create_app(cases: dict[str, TestCase] | None = None, *, token: str | None = 
         except RequestError as e:
             return reply(e.status, str(e))
         except Exception as e:  # never die on a request
-            log.exception("internal error on %s %s", request.method, request.url.path)
-            return reply(500, f"internal error ({type(e).__name__}: {e}); the test run is "
-                              "unchanged where the error came before any change; please report it")
+            return internal_error(request, e)
 
     T_MAN, T_SET, T_EXE = "Test Management", "Test Setup", "Test Execution"
 
@@ -206,11 +209,13 @@ def create_app(cases: dict[str, TestCase] | None = None, *, token: str | None = 
     @app.post("/testcases/{testcase_name}/select", tags=[T_MAN],
               summary="Start a new test run of a test case; answers {\"testid\": ...}",
               response_model=None)
-    async def select(testcase_name: str):
+    async def select(testcase_name: str, request: Request):
         try:
             return json_response({"testid": reg.select(testcase_name)})
         except RequestError as e:
             return reply(e.status, str(e))
+        except Exception as e:
+            return internal_error(request, e)
 
     @route("get", "/name/{testid}", T_MAN, "The test case's name, room and bundle")
     async def name(testid: str, request: Request):
@@ -230,6 +235,8 @@ def create_app(cases: dict[str, TestCase] | None = None, *, token: str | None = 
             return reply(200, f"Test run {testid} stopped.", None)
         except RequestError as e:
             return reply(e.status, str(e))
+        except Exception as e:
+            return internal_error(request, e)
 
     @route("put", "/initialize/{testid}", T_SET,
            "Restart the run at start_time after warmup_period s of the baseline law", "initialize")
