@@ -318,7 +318,7 @@ def _open(value: str, path: Path, where: str) -> Bundle:
         raise ScenarioError(f"{where}: {e}") from None
 
 
-def _setpoint(scn: Scenario, bundle: Bundle) -> np.ndarray:
+def setpoint_of(scn: Scenario, bundle: Bundle) -> np.ndarray:
     usp = np.tile(np.asarray(scn.setpoint_u, dtype=float), (bundle.n_fixtures, 1))
     for k, rgb in scn.setpoint_fixtures.items():
         try:
@@ -332,7 +332,7 @@ def _setpoint(scn: Scenario, bundle: Bundle) -> np.ndarray:
     return usp
 
 
-def _y_des(scn: Scenario, bundle: Bundle):
+def y_des_of(scn: Scenario, bundle: Bundle):
     if scn.y_des is None:
         return None
     y = np.asarray(scn.y_des, dtype=float)
@@ -368,6 +368,27 @@ def change_points(scn: Scenario, schedule: list[dict], times: list[str],
     return out
 
 
+def time_grid(scn: Scenario, bundle: Bundle) -> tuple[int, list[str], float, np.ndarray]:
+    """``(n_steps, times, step_seconds, t_seconds)`` of the scenario's run on ``bundle``:
+    the bundle's daylight times, or ``[run] steps`` steps ``step_seconds`` apart
+    (``duration_s / steps`` when the duration is given); ``t_seconds`` from the start."""
+    step_seconds = scn.step_seconds
+    if scn.duration_s is not None:
+        step_seconds = scn.duration_s / scn.steps
+    try:
+        n_steps, times, dt = time_axis(bundle, scn.daylight, scn.steps, step_seconds)
+    except ValueError as e:
+        raise _err(scn.path, "run", str(e)) from None
+    t_sec = seconds_from_times(times) if times else np.arange(n_steps, dtype=float) * dt
+    return n_steps, times, dt, t_sec
+
+
+def weights_of(scn: Scenario, weights: Weights, schedule: list[dict], times: list[str],
+               t_seconds: np.ndarray) -> np.ndarray:
+    """(n_steps, 3) weights of the run: ``weights`` changed by the schedule's entries."""
+    return weights_per_step(weights, change_points(scn, schedule, times, t_seconds), t_seconds)
+
+
 def run_scenario(scn: Scenario, overrides: dict | None = None, *,
                  _stack: tuple = ()) -> tuple[Trace, dict]:
     """Run a scenario; ``overrides`` (e.g. from the command line) may set ``alpha_Uc``,
@@ -384,12 +405,12 @@ def run_scenario(scn: Scenario, overrides: dict | None = None, *,
         chain = " -> ".join(str(p) for p in _stack + (here,))
         raise _err(scn.path, "energy.baseline", f"baselines form a cycle: {chain}")
     if ov.get("bundle"):
-        bundle = _open_override(ov["bundle"], "--bundle")
+        bundle = open_override(ov["bundle"], "--bundle")
     else:
         bundle = open_bundle(scn, "bundle", scn.bundle)
     plant = None
     if ov.get("plant"):
-        plant = _open_override(ov["plant"], "--plant")
+        plant = open_override(ov["plant"], "--plant")
     elif scn.plant:
         plant = open_bundle(scn, "plant", scn.plant)
     model = open_bundle(scn, "model", scn.model) if scn.model else None
@@ -411,17 +432,10 @@ def run_scenario(scn: Scenario, overrides: dict | None = None, *,
         if not isinstance(iterations, int) or isinstance(iterations, bool) or iterations < 1:
             raise ScenarioError(f"--iterations: expected an integer >= 1, got {iterations!r}")
 
-    step_seconds = scn.step_seconds
-    if scn.duration_s is not None:
-        step_seconds = scn.duration_s / scn.steps
-    try:
-        n_steps, times, dt = time_axis(bundle, scn.daylight, scn.steps, step_seconds)
-    except ValueError as e:
-        raise _err(scn.path, "run", str(e)) from None
-    t_sec = seconds_from_times(times) if times else np.arange(n_steps) * dt
-    W = weights_per_step(weights, change_points(scn, schedule, times, t_sec), t_sec)
-    usp = _setpoint(scn, bundle)
-    y_des = _y_des(scn, bundle)
+    n_steps, times, dt, t_sec = time_grid(scn, bundle)
+    W = weights_of(scn, weights, schedule, times, t_sec)
+    usp = setpoint_of(scn, bundle)
+    y_des = y_des_of(scn, bundle)
 
     baseline = None
     base_info = None
@@ -459,7 +473,7 @@ def run_scenario(scn: Scenario, overrides: dict | None = None, *,
     return trace, summary
 
 
-def _open_override(value: str, flag: str) -> Bundle:
+def open_override(value: str, flag: str) -> Bundle:
     """The bundle a command-line flag names (relative to the current directory)."""
     return _open(value, Path(value), f"{flag} {value}")
 

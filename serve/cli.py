@@ -12,7 +12,6 @@ serve: listening on http://HOST:PORT`` (tools read the port there). See docs/ser
 
 from __future__ import annotations
 
-import argparse
 import ipaddress
 import socket
 import sys

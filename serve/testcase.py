@@ -34,10 +34,9 @@ import numpy as np
 from ..bundle import Bundle, BundleError
 from ..controller.core import energy_weights
 from ..controller.energy import parse_clock
-from ..controller.loop import LinearPlant, seconds_from_times
-from ..scenario.simulate import time_axis
-from ..scenario.spec import (Scenario, ScenarioError, _open_override, _setpoint, _y_des,
-                             load_scenario, open_bundle, weight_schedule_for)
+from ..controller.loop import LinearPlant
+from ..scenario.spec import (Scenario, ScenarioError, load_scenario, open_bundle, open_override,
+                             setpoint_of, time_grid, weights_of, y_des_of)
 from ..sensor_models.plant import plant_from_bundle
 from .errors import RequestError
 from .law import SteppedLaw, TickGrid
@@ -54,7 +53,7 @@ def case_name(text: str) -> str:
 def open_bundle_spec(spec: str, flag: str = "BUNDLE") -> Bundle:
     """A bundle directory, or ``toy`` / ``toy:NXxNY`` (the analytic toy room), as the
     command line names one (``simulate --bundle`` takes the same)."""
-    return _open_override(str(spec), flag)
+    return open_override(str(spec), flag)
 
 
 @dataclass(frozen=True)
@@ -111,8 +110,8 @@ class TestCase:
         self.has_effects = bool(self.plant_bundle.extra.get("fixture_effects")
                                 or self.plant_bundle.extra.get("sensor_effects"))
         self.base_day = self._day(scenario)
-        self.usp = _setpoint(scenario, bundle)                       # (N, 3)
-        y = _y_des(scenario, bundle)
+        self.usp = setpoint_of(scenario, bundle)                       # (N, 3)
+        y = y_des_of(scenario, bundle)
         self.y_des = (self.C_hat @ self.usp.reshape(-1)) if y is None else np.asarray(y, float)
         self.e = energy_weights(bundle.power_w, self.N)
         self.initial_u = self._initial(scenario.initial_u)
@@ -159,15 +158,8 @@ class TestCase:
                    bundle=b, bundle_spec=spec, scenario=scn, plant_bundle=None, model=None)
 
     def _day(self, scn: Scenario) -> Day:
-        step_seconds = scn.step_seconds
-        if scn.duration_s is not None:
-            step_seconds = scn.duration_s / scn.steps
-        try:
-            n, times, dt = time_axis(self.bundle, scn.daylight, scn.steps, step_seconds)
-        except ValueError as e:
-            raise ScenarioError(f"{scn.path}: key 'run': {e}") from None
-        t_sec = seconds_from_times(times) if times else np.arange(n, dtype=float) * dt
-        W = weight_schedule_for(scn, scn.weights, scn.schedule, times, t_sec)
+        n, times, dt, t_sec = time_grid(scn, self.bundle)
+        W = weights_of(scn, scn.weights, scn.schedule, times, t_sec)
         durations = TickGrid.durations(t_sec, dt)
         return Day(times=list(times), t_seconds=t_sec, durations=durations, weights=W,
                    grid=TickGrid(t_sec, durations, scn.iterations))
