@@ -223,11 +223,82 @@ def gradient(u, y_meas, y_des, C_hat, adjacency, e, weights) -> np.ndarray:
     return t["muQ"] + w.alpha_Uc * t["muUc"] + w.alpha_Ub * t["muUb"] + w.alpha_E * t["muE"]
 
 
-def lipschitz_parts(C_hat, adjacency) -> tuple[float, float]:
-    """``(||C_hat||_2^2, lambda_max(Lap))``: the weight-free parts of :func:`lipschitz`, so
-    that a sweep over many weights needs one SVD and one eigenvalue only."""
+# Gram matrices up to this order get their largest eigenvalue from a full (cheap) eigvalsh;
+# larger ones from a few Lanczos steps with a certified upper bound (lambda_max_bound).
+EXACT_EIG_MAX_N = 600
+
+
+def gram(C_hat) -> np.ndarray:
+    """``C_hat^T C_hat`` (3N, 3N): shared by the step size and the Hessian, computed once."""
     C_hat = np.asarray(C_hat, dtype=float)
-    c2 = float(np.linalg.norm(C_hat, 2)) ** 2 if C_hat.size else 0.0
+    return C_hat.T @ C_hat
+
+
+def lambda_max_bound(G, *, max_steps: int = 80, seed: int = 0) -> float:
+    """A certified upper bound on the largest eigenvalue of the symmetric PSD matrix ``G``,
+    within a few ``n eps`` of it (relative).
+
+    Up to :data:`EXACT_EIG_MAX_N` rows: ``eigvalsh`` (exact to rounding). Above, where a full
+    decomposition dominates a large room's set-up: Lanczos with full re-orthogonalisation
+    from a seeded random start gives the top Ritz value ``theta <= lambda_max`` (it converges
+    to ``lambda_max`` fast, even in a cluster). A candidate ``b`` is then *certified* by a
+    Cholesky factorisation of ``b I - G``: it completes only if ``b I - G + E`` is positive
+    definite with ``||E|| <= c n eps b`` (Cholesky's backward error), so
+    ``lambda_max <= b (1 + 4 n eps)``, which is returned, for ``b = theta (1 + 4 n eps)``.
+    If that is not certified (Lanczos stopped short of the top of a clustered spectrum), the
+    exact ``eigvalsh``. So ``L`` is within ``~10 n eps`` above ``lambda_max``: a step size
+    ``1/L`` built on it is never larger than the exact one, and the law stays stable.
+    """
+    G = np.asarray(G, dtype=float)
+    n = G.shape[0]
+    if n == 0:
+        return 0.0
+    if n <= EXACT_EIG_MAX_N:
+        return float(np.linalg.eigvalsh(G)[-1])
+    rng = np.random.default_rng(seed)
+    k_max = min(max_steps, n)
+    V = np.empty((k_max + 1, n))
+    v = rng.standard_normal(n)
+    V[0] = v / np.linalg.norm(v)
+    alpha: list[float] = []
+    beta: list[float] = []
+    history: list[float] = []
+    theta = rho = 0.0
+    for j in range(k_max):
+        w = G @ V[j]
+        alpha.append(float(V[j] @ w))
+        w -= V[: j + 1].T @ (V[: j + 1] @ w)  # removes alpha_j v_j, beta_j v_(j-1) and drift
+        w -= V[: j + 1].T @ (V[: j + 1] @ w)  # (twice is enough)
+        b = float(np.linalg.norm(w))
+        T = np.diag(alpha) + np.diag(beta, 1) + np.diag(beta, -1)
+        ev, S = np.linalg.eigh(T)
+        theta, rho = float(ev[-1]), b * abs(float(S[-1, -1]))
+        history.append(theta)
+        settled = len(history) >= 4 and history[-1] - history[-4] <= 1e-15 * theta
+        if rho <= 1e-14 * theta or settled or b <= 1e-300 * max(theta, 1.0):
+            break
+        beta.append(b)
+        V[j + 1] = w / b
+    slack = 4.0 * n * np.finfo(float).eps
+    cand = theta * (1.0 + slack)
+    try:
+        np.linalg.cholesky(cand * np.eye(n) - G)
+    except np.linalg.LinAlgError:  # Lanczos had not reached the top of the spectrum
+        return float(np.linalg.eigvalsh(G)[-1])
+    return float(cand * (1.0 + slack))
+
+
+def lipschitz_parts(C_hat, adjacency, *, gram_matrix=None) -> tuple[float, float]:
+    """``(||C_hat||_2^2, lambda_max(Lap))``: the weight-free parts of :func:`lipschitz`, so
+    that a sweep over many weights needs them once. ``||C_hat||_2^2 = lambda_max(C_hat^T
+    C_hat)`` comes from :func:`lambda_max_bound` (a certified upper bound, exact to rounding
+    for small rooms); pass ``gram_matrix`` when ``C_hat^T C_hat`` is already computed."""
+    C_hat = np.asarray(C_hat, dtype=float)
+    if not C_hat.size:
+        c2 = 0.0
+    else:
+        G = gram(C_hat) if gram_matrix is None else gram_matrix
+        c2 = lambda_max_bound(G)
     return c2, laplacian_lambda_max(adjacency, C_hat.shape[1] // 3)
 
 

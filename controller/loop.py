@@ -39,7 +39,7 @@ try:  # numpy 1.x: the clip ufunc itself, without np.clip's Python-level wrapper
 except ImportError:  # pragma: no cover
     _clip = np.clip
 
-from .core import (adjacency_array, check_weights, hessian, kkt_residual, laplacian,
+from .core import (adjacency_array, check_weights, gram, kkt_residual, laplacian,
                    lipschitz_parts, regulariser_matrix)
 
 
@@ -122,6 +122,7 @@ class BatchTrace(NamedTuple):
     kkt: np.ndarray          # (S, T)
     eta: np.ndarray          # (S,)
     u_final: np.ndarray      # (S, 3N)
+    jumps: np.ndarray | None = None  # (S,) steps each setting did by the exact jump
 
 
 # ---------------------------------------------------------------------------------------
@@ -168,13 +169,13 @@ def _durations(t_seconds: np.ndarray, step_seconds: float) -> np.ndarray:
     return np.r_[d, last]
 
 
-def _eta_per_step(C_hat, adjacency, W, eta) -> np.ndarray:
+def _eta_per_step(C_hat, adjacency, W, eta, gram_matrix=None) -> np.ndarray:
     if eta is not None:
         eta = float(eta)
         if not eta > 0:
             raise ValueError(f"eta must be > 0, got {eta}")
         return np.full(W.shape[0], eta)
-    c2, lam = lipschitz_parts(C_hat, adjacency)
+    c2, lam = lipschitz_parts(C_hat, adjacency, gram_matrix=gram_matrix)
     L = 2.0 * c2 + 2.0 * W[:, 0] * lam + 2.0 * W[:, 1] * lam / 3.0
     if np.any(L <= 0):
         raise ValueError("the cost has no curvature (C_hat is zero and no uniformity weight): "
@@ -182,9 +183,15 @@ def _eta_per_step(C_hat, adjacency, W, eta) -> np.ndarray:
     return 1.0 / L
 
 
-def _jump_matrix(H: np.ndarray, eta: float, K: int) -> np.ndarray | None:
-    """``M_K = eta sum_{j<K} (I - eta H)^j`` via the eigen-decomposition of symmetric H,
-    or None when the exact-jump argument does not hold (eta lambda outside [0, 1])."""
+def _jump_parts(H: np.ndarray, eta: float, K: int):
+    """The exact-jump operators of symmetric ``H`` from one eigen-decomposition::
+
+        M_K = eta sum_{j<K} (I - eta H)^j = V diag(s_mk) V^T,
+        M_K H = I - (I - eta H)^K        = V diag(s_mkh) V^T,
+
+    returned as ``(V, s_mk, s_mkh)``, or None when the exact-jump argument does not hold
+    (``eta lambda`` outside [0, 1]). ``s_mk = (1 - (1 - x)^K) / lambda`` with ``x = eta
+    lambda``, written stably (``expm1``/``log1p``; ``K eta`` at ``x = 0``)."""
     lam, V = np.linalg.eigh(0.5 * (H + H.T))
     x = eta * lam
     scale = max(1.0, float(np.max(np.abs(x))))
@@ -192,20 +199,23 @@ def _jump_matrix(H: np.ndarray, eta: float, K: int) -> np.ndarray | None:
         return None
     x = np.clip(x, 0.0, 1.0)
     with np.errstate(divide="ignore", invalid="ignore"):
-        # sum_{j<K} (1-x)^j = (1 - (1-x)^K) / x, written stably; K at x = 0
-        s = np.where(x > 1e-12, -np.expm1(K * np.log1p(-np.minimum(x, 1 - 1e-16))) / x,
-                     K - 0.5 * K * (K - 1) * x)
-    s = np.where(x >= 1.0, 1.0, s)  # (1-x)^j = 0 for j >= 1
-    return (V * (eta * s)) @ V.T
+        # 1 - (1-x)^K, and sum_{j<K} (1-x)^j = (1 - (1-x)^K) / x (K at x = 0)
+        one_minus = np.where(x >= 1.0, 1.0, -np.expm1(K * np.log1p(-np.minimum(x, 1 - 1e-16))))
+        s = np.where(x > 1e-12, one_minus / x, K - 0.5 * K * (K - 1) * x)
+    return V, eta * s, one_minus
 
 
 # ---------------------------------------------------------------------------------------
 # the loop
 # ---------------------------------------------------------------------------------------
+#: The feedback laws :func:`run` offers (docs/controller.md, "The feedback law" and "APG").
+LAWS = ("paper", "apg")
+
+
 def run(C_hat, y_des, plant, n_steps: int, *, adjacency, e, weights, iterations: int = 30,
         u0=None, eta=None, step_seconds: float = 600.0, noise_std: float = 0.0, seed=None,
         record_iterations: bool = False, power_w=None, times: list[str] | None = None,
-        accelerate: bool = True) -> Trace:
+        accelerate: bool = True, law: str = "paper") -> Trace:
     """Run the feedback law for ``n_steps`` time steps of ``iterations`` updates each.
 
     ``weights`` is a :class:`Weights` or an (n_steps, 3) per-step schedule; ``eta`` a fixed
@@ -214,8 +224,12 @@ def run(C_hat, y_des, plant, n_steps: int, *, adjacency, e, weights, iterations:
     ``Trace.power_w`` in watts (without it: ``e . u``, in full-white fixture equivalents).
     ``times`` (ISO-8601, at least ``n_steps``) sets ``t_seconds``; otherwise steps are
     ``step_seconds`` apart. ``accelerate=False`` turns off the exact jump (same result to
-    rounding).
+    rounding). ``law``: ``"paper"`` (the paper's projected gradient, the default) or
+    ``"apg"`` (accelerated projected gradient with adaptive restart: the same cost, step
+    size and sensor reads per step, closer to the optimum after K iterations).
     """
+    if law not in LAWS:
+        raise ValueError(f"law must be one of {', '.join(map(repr, LAWS))}, got {law!r}")
     C_hat = np.asarray(C_hat, dtype=float)
     if C_hat.ndim != 2 or C_hat.shape[1] % 3 or C_hat.shape[0] % 3:
         raise ValueError(f"C_hat must be a (3M, 3N) matrix, got shape {C_hat.shape}")
@@ -232,7 +246,8 @@ def run(C_hat, y_des, plant, n_steps: int, *, adjacency, e, weights, iterations:
         raise ValueError("n_steps and iterations must be >= 1")
     adj = adjacency_array(adjacency, N)
     W = weight_schedule(weights, n_steps)
-    etas = _eta_per_step(C_hat, adj, W, eta)
+    G0 = gram(C_hat)
+    etas = _eta_per_step(C_hat, adj, W, eta, gram_matrix=G0)
     u = initial_u(u0, N)
     noise_std = float(noise_std)
     if noise_std < 0:
@@ -250,13 +265,14 @@ def run(C_hat, y_des, plant, n_steps: int, *, adjacency, e, weights, iterations:
 
     fast = isinstance(plant, LinearPlant) and type(plant).measure is LinearPlant.measure
     u_it = y_it = t_it = None
-    if fast and not record_iterations:
-        U, Y, jumps = _run_linear(C_hat, y_des, plant, n_steps, K, adj, e, W, etas, u, rng,
-                                  noise_std, accelerate)
+    jumps = 0
+    if fast and not record_iterations and (law == "paper" or rng is None):
+        U, Y, jumps = _run_linear(C_hat, G0, y_des, plant, n_steps, K, adj, e, W, etas, u, rng,
+                                  noise_std, accelerate, law)
     else:
         U, Y, u_it, y_it, t_it = _run_general(C_hat, y_des, plant, n_steps, K, adj, e, W, etas,
-                                              u, rng, noise_std, t_sec, dts, record_iterations)
-        jumps = 0
+                                              u, rng, noise_std, t_sec, dts, record_iterations,
+                                              law)
 
     terms, J, kkt = end_of_step_metrics(U, Y, y_des, C_hat, adj, e, W, etas)
     pw = U @ (np.asarray(power_w, dtype=float).reshape(-1) if power_w is not None else e)
@@ -277,9 +293,11 @@ def _step_keys(W, etas) -> tuple[np.ndarray, list[tuple[float, float, float]]]:
     return idx, list(keys)
 
 
-def _run_linear(C_hat, y_des, plant, n_steps, K, adj, e, W, etas, u, rng, noise_std, accelerate):
+def _run_linear(C_hat, G0, y_des, plant, n_steps, K, adj, e, W, etas, u, rng, noise_std,
+                accelerate, law):
     """Fast path for ``y = C u + d_t``: ``u <- clip(A u - eta lin_t)`` (see module doc)."""
     m3, n3 = C_hat.shape
+    N = n3 // 3
     C = plant.C
     if C.shape != C_hat.shape:
         raise ValueError(f"plant C has shape {C.shape}, the model C_hat {C_hat.shape}")
@@ -287,43 +305,48 @@ def _run_linear(C_hat, y_des, plant, n_steps, K, adj, e, W, etas, u, rng, noise_
     Lin = 2.0 * ((Dd - y_des) @ C_hat) + W[:, 2:3] * e   # lin_t = 2 C_hat^T (d_t - y_des) + aE e
     cLin = etas[:, None] * Lin                              # eta lin_t
     symmetric = C is C_hat or np.array_equal(C, C_hat)
+    Q2 = 2.0 * G0 if symmetric else 2.0 * (C_hat.T @ C)    # 2 C_hat^T C, once for all settings
     idx, keys = _step_keys(W, etas)
-    use_jump = accelerate and symmetric and rng is None and len(keys) <= _MAX_JUMP_KEYS
+    use_jump = (accelerate and symmetric and rng is None and law == "paper"
+                and len(keys) <= _MAX_JUMP_KEYS)
     MkLin = np.empty_like(Lin) if use_jump else None
     cache: dict = {}
 
     def operators(q):
-        """(A, M_K H) for weight setting q, built on first use (kept for few settings)."""
+        """(A, M_K H, H) for weight setting q, built on first use (kept for few settings)."""
         if q in cache:
             return cache[q]
         if len(cache) >= _MAX_JUMP_KEYS:
             cache.clear()
         aUc, aUb, eta_q = keys[q]
-        H = hessian(C_hat, adj, (aUc, aUb, 0.0), C_plant=C)
-        Mk = _jump_matrix(H, eta_q, K) if use_jump else None
-        if Mk is not None:
+        H = Q2 + regulariser_matrix(adj, N, (aUc, aUb, 0.0))
+        parts = _jump_parts(H, eta_q, K) if use_jump else None
+        MkH = None
+        if parts is not None:
+            V, s_mk, s_mkh = parts
             rows = idx == q
-            MkLin[rows] = Lin[rows] @ Mk.T
-        cache[q] = (np.eye(n3) - eta_q * H, None if Mk is None else Mk @ H)
+            MkLin[rows] = Lin[rows] @ ((V * s_mk) @ V.T)
+            MkH = (V * s_mkh) @ V.T
+        cache[q] = (np.eye(n3) - eta_q * H, MkH, H)
         return cache[q]
 
     U = np.empty((n_steps, n3))
-    buf = np.empty(n3)
     jumps = 0
     y_noise = np.zeros((n_steps, m3)) if rng is not None else None
     idx_list = idx.tolist()
     for t in range(n_steps):
         q = idx_list[t]
-        A, MkH = operators(q)
+        A, MkH, H = operators(q)
+        if law == "apg":
+            u = _apg_step_linear(u, H, A, Lin[t], cLin[t], keys[q][2], K)
+            U[t] = u
+            continue
         if rng is not None:
             z = rng.standard_normal((K + 1, m3)) * noise_std
             y_noise[t] = z[K]
             cn = cLin[t] + (z[:K] @ C_hat) * (2.0 * keys[q][2])  # eta (lin_t + 2 C_hat^T n_k)
             for k in range(K):
-                np.dot(A, u, out=buf)
-                np.subtract(buf, cn[k], out=buf)
-                _clip(buf, 0.0, 1.0, out=buf)
-                u, buf = buf, u
+                u = _clip(A @ u - cn[k], 0.0, 1.0)
             U[t] = u
             continue
         if MkH is not None:  # exact jump: u_K = u_0 - M_K g_0 when no clip can act
@@ -335,12 +358,7 @@ def _run_linear(C_hat, y_des, plant, n_steps, K, adj, e, W, etas, u, rng, noise_
                 U[t] = u
                 jumps += 1
                 continue
-        c = cLin[t]
-        for _ in range(K):
-            np.dot(A, u, out=buf)
-            np.subtract(buf, c, out=buf)
-            _clip(buf, 0.0, 1.0, out=buf)
-            u, buf = buf, u
+        u = _plain_step(u, A, cLin[t], K)
         U[t] = u
     Y = U @ C.T + Dd
     if y_noise is not None:
@@ -348,9 +366,54 @@ def _run_linear(C_hat, y_des, plant, n_steps, K, adj, e, W, etas, u, rng, noise_
     return U, Y, jumps
 
 
+def _plain_step(u, A, c, K):
+    """The K plain iterations ``u <- clip(A u - c, 0, 1)`` of one step (c = eta lin_t)."""
+    buf = np.empty_like(u)
+    u = u.copy()
+    for _ in range(K):
+        np.dot(A, u, out=buf)
+        np.subtract(buf, c, out=buf)
+        _clip(buf, 0.0, 1.0, out=buf)
+        u, buf = buf, u
+    return u
+
+
+def _apg_step_linear(u, H, A, lin, c, eta, K):
+    """K iterations of the accelerated law for ``g = H u + lin`` (see :func:`_run_general`,
+    where the same iterations read the sensors: for a linear plant the extrapolated reading
+    is exactly the reading at the extrapolated point, so this is the same sequence)."""
+    x = u.copy()
+    z = x
+    t = 1.0
+    for _ in range(K):
+        gz = H @ z
+        gz += lin
+        x_new = _clip(z - eta * gz, 0.0, 1.0)
+        if z is not x and float(gz @ (x_new - x)) > 0.0:  # restart: momentum points uphill
+            t = 1.0
+            gz = H @ x
+            gz += lin
+            x_new = _clip(x - eta * gz, 0.0, 1.0)
+        t_new = 0.5 * (1.0 + math.sqrt(1.0 + 4.0 * t * t))
+        beta = (t - 1.0) / t_new
+        z = x_new + beta * (x_new - x) if beta > 0.0 else x_new
+        x, t = x_new, t_new
+    return x
+
+
 def _run_general(C_hat, y_des, plant, n_steps, K, adj, e, W, etas, u, rng, noise_std, t_sec,
-                 dts, record_iterations):
-    """Any plant: read ``y`` from ``plant.measure`` at every iteration (the paper's law)."""
+                 dts, record_iterations, law="paper"):
+    """Any plant: read ``y`` from ``plant.measure`` at every iteration.
+
+    ``law="paper"``: ``u <- clip(u - eta g(u, y))``. ``law="apg"``: the accelerated
+    projected gradient (FISTA with gradient restart, O'Donoghue & Candes 2015) that reads
+    the sensors only at the commands it applies, ``x_k``: the gradient at the extrapolated
+    point ``z_k = x_k + beta_k (x_k - x_(k-1))`` uses the extrapolated reading
+    ``y_k + beta_k (y_k - y_(k-1))`` (exact for a plant linear in u within a step), so the
+    lights never leave [0, 1] and there is one reading per iteration, as in the paper's
+    law. Momentum restarts at every time step (the daylight has changed) and whenever
+    ``g(z_k) . (x_(k+1) - x_k) > 0``.
+    """
     m3, n3 = C_hat.shape
     N = n3 // 3
     G2 = 2.0 * C_hat
@@ -370,6 +433,8 @@ def _run_general(C_hat, y_des, plant, n_steps, K, adj, e, W, etas, u, rng, noise
         et, aE = etas[t], W[t, 2]
         z = rng.standard_normal((K + 1, m3)) * noise_std if rng is not None else None
         h = dts[t] / (K + 1)
+        x_prev = y_prev = None
+        tm, beta = 1.0, 0.0
         for k in range(K):
             tk = t_sec[t] + k * h
             y = _reading(plant, u, tk, t, m3)
@@ -378,8 +443,25 @@ def _run_general(C_hat, y_des, plant, n_steps, K, adj, e, W, etas, u, rng, noise
             if record_iterations:
                 i = t * K + k
                 u_it[i], y_it[i], t_it[i] = u, y, tk
-            g = (y - y_des) @ G2 + R @ u + aE * e  # 2 C_hat^T (y - y_des) + R u + aE e
-            u = np.clip(u - et * g, 0.0, 1.0)
+            if law == "paper":
+                g = (y - y_des) @ G2 + R @ u + aE * e  # 2 C_hat^T (y - y_des) + R u + aE e
+                u = np.clip(u - et * g, 0.0, 1.0)
+                continue
+            if beta > 0.0:
+                zk = u + beta * (u - x_prev)
+                yz = y + beta * (y - y_prev)
+            else:
+                zk, yz = u, y
+            g = (yz - y_des) @ G2 + R @ zk + aE * e
+            u_new = np.clip(zk - et * g, 0.0, 1.0)
+            if beta > 0.0 and float(g @ (u_new - u)) > 0.0:  # restart
+                tm = 1.0
+                g = (y - y_des) @ G2 + R @ u + aE * e
+                u_new = np.clip(u - et * g, 0.0, 1.0)
+            t_new = 0.5 * (1.0 + math.sqrt(1.0 + 4.0 * tm * tm))
+            beta = (tm - 1.0) / t_new
+            x_prev, y_prev = u, y
+            u, tm = u_new, t_new
         y = _reading(plant, u, t_sec[t] + K * h, t, m3)
         if z is not None:
             y = y + z[K]
@@ -434,18 +516,30 @@ def end_of_step_metrics(U, Y, y_des, C_hat, adj, e, W, etas, chunk: int = 4096):
 # ---------------------------------------------------------------------------------------
 # many weight settings at once
 # ---------------------------------------------------------------------------------------
+_GROUP_OPS_BYTES = 1 << 30  # operator memory per chunk of weight groups (run_batch)
+
+
 def run_batch(C_hat, y_des, D, weights, *, adjacency, e, iterations: int = 30, u0=None,
               eta=None, C_plant=None, power_w=None, record: bool = True,
-              n_steps: int | None = None, dtype=np.float64) -> BatchTrace:
-    """Run S weight settings (``weights`` (S, 3)) through the same day at once.
+              n_steps: int | None = None, dtype=np.float64, accelerate: bool = True
+              ) -> BatchTrace:
+    """Run S weight settings (``weights`` (S, 3)) through the same days at once.
 
     Linear plant ``y = C_plant u + D[t]`` (``C_plant = C_hat`` by default; ``D`` (T, 3M), or
-    None for no daylight with ``n_steps``), no noise. The S states are the columns of one
-    (3N, S) matrix, so each iteration is one matrix product plus a sparse Laplacian
-    product for all settings together. Each setting gets its own ``eta = 1/L`` (unless
-    ``eta`` is given) and its result equals :func:`run` with that setting (to rounding).
-    ``record=False`` keeps only power, J, kkt and the final commands (saves memory);
-    ``dtype=np.float32`` halves time and memory at ~1e-6 relative accuracy.
+    None for no daylight with ``n_steps``), no noise. Each setting gets its own ``eta = 1/L``
+    (unless ``eta`` is given) and its result equals :func:`run` with that setting (to
+    rounding). ``record=False`` keeps only power, J, kkt and the final commands (a year of
+    many settings fits in memory).
+
+    With ``C_plant = C_hat`` and ``accelerate`` (the default) the settings are grouped by
+    ``(aUc, aUb)``: ``aE`` does not enter the Hessian, so a group shares ``H``, ``eta`` and
+    the exact-jump operator, and each setting of a group jumps a whole step whenever no clip
+    can act (docs/controller.md, "Exact jump"; the settings that cannot jump a step run its
+    K plain iterations, all such settings together). Otherwise, or with
+    ``accelerate=False``, the K plain iterations run for all settings: the S states are the
+    columns of one (3N, S) matrix, so an iteration is one matrix product plus a Laplacian
+    product; ``dtype=np.float32`` then halves time and memory at ~1e-6 relative accuracy
+    (the grouped path computes in float64 and stores ``u``, ``y`` as ``dtype``).
     """
     C_hat = np.asarray(C_hat, dtype=float)
     m3, n3 = C_hat.shape
@@ -475,55 +569,85 @@ def run_batch(C_hat, y_des, D, weights, *, adjacency, e, iterations: int = 30, u
         raise ValueError("weights must be finite and >= 0")
     S = Wt.shape[0]
     K = int(iterations)
+    if K < 1:
+        raise ValueError("iterations must be >= 1")
     adj = adjacency_array(adjacency, N)
-    etas = _eta_per_step(C_hat, adj, Wt, eta)  # one per setting
-    dt = np.dtype(dtype)
-    lap = laplacian(adj, N).astype(dt)
-
+    G0 = gram(C_hat)
+    etas = _eta_per_step(C_hat, adj, Wt, eta, gram_matrix=G0)  # one per setting
     u0a = np.asarray(u0, dtype=float) if u0 is not None else None
     if u0a is not None and u0a.shape == (S, n3):
-        X = np.ascontiguousarray(u0a.T, dtype=dt)
+        X0 = u0a.copy()
     else:
-        X = np.repeat(initial_u(u0, N)[:, None], S, axis=1).astype(dt)  # (3N, S)
-    Q2 = (2.0 * (C_hat.T @ Cp)).astype(dt)
-    lin = (2.0 * ((D - y_des) @ C_hat)).astype(dt)  # (T, 3N)
-    aE_e = (e[:, None] * Wt[None, :, 2]).astype(dt)  # (3N, S)
-    wc = (2.0 * Wt[:, 0])[None, None, :].astype(dt)                  # 2 aUc
-    wb = (2.0 * Wt[:, 1] / 3.0 - 2.0 * Wt[:, 0])[None, :].astype(dt)  # 2 aUb/3 - 2 aUc
-    eta_row = etas[None, :].astype(dt)
-    G = np.empty_like(X)
-    Wm = np.empty((N, 3, S), dtype=dt)
-    bb = np.empty((N, S), dtype=dt)
-    Us = np.empty((S, T, n3), dtype=dt) if record else None
-    Ys = np.empty((S, T, m3), dtype=dt) if record else None
-    PW = np.empty((S, T))
-    Jt = np.empty((S, T))
-    KK = np.empty((S, T))
+        X0 = np.repeat(initial_u(u0, N)[None, :], S, axis=0)  # (S, 3N)
     pwv = np.asarray(power_w, dtype=float).reshape(-1) if power_w is not None else e
-    third = dt.type(1.0 / 3.0)
-    lapd = laplacian(adj, N)
+    symmetric = Cp is C_hat or np.array_equal(Cp, C_hat)
+    if accelerate and symmetric:
+        return _batch_grouped(C_hat, G0, y_des, D, Wt, etas, e, adj, K, X0, pwv, record,
+                              np.dtype(dtype))
+    return _batch_plain(C_hat, Cp, y_des, D, Wt, etas, e, adj, K, X0, pwv, record,
+                        np.dtype(dtype))
 
-    def grad(X, Lt, G):
-        """G = 2 C_hat^T (C_plant X + d_t - y_des) + R_s X + aE_s e, column by column."""
-        np.matmul(Q2, X, out=G)
+
+class _PlainColumns:
+    """The K plain iterations for many settings at once, states as columns of (3N, S)::
+
+        G = 2 C_hat^T C X + Lap (2 aUc c + (2 aUb/3) b) + lin,   X <- clip(X - eta G)
+
+    with per-column weights (the Laplacian product covers all columns in one go)."""
+
+    def __init__(self, Q2, lap, Wt, etas, dt):
+        self.Q2, self.lap, self.dt = Q2.astype(dt), lap.astype(dt), dt
+        self.n3 = Q2.shape[0]
+        self.wc_all = 2.0 * Wt[:, 0]                      # 2 aUc
+        self.wb_all = 2.0 * Wt[:, 1] / 3.0 - 2.0 * Wt[:, 0]  # 2 aUb/3 - 2 aUc
+        self.etas = etas
+
+    def grad(self, X, Lt, wc, wb, out):
+        """out = 2 C_hat^T C X + R_s X + Lt, column by column (Lt: the linear terms)."""
+        N, S = self.n3 // 3, X.shape[1]
+        np.matmul(self.Q2, X, out=out)
         X3 = X.reshape(N, 3, S)
-        np.add(X3[:, 0], X3[:, 1], out=bb)
-        np.add(bb, X3[:, 2], out=bb)
-        np.multiply(bb, third, out=bb)             # brightness b
-        np.multiply(X3, wc, out=Wm)
-        np.add(Wm, (bb * wb)[:, None, :], out=Wm)  # 2 aUc c + (2 aUb / 3) b
-        np.add(G, (lap @ Wm.reshape(N, 3 * S)).reshape(n3, S), out=G)
-        np.add(G, Lt, out=G)
-        return G
+        bb = X3.sum(axis=1)
+        bb *= self.dt.type(1.0 / 3.0)                     # brightness b
+        Wm = X3 * wc[None, None, :]
+        Wm += (bb * wb[None, :])[:, None, :]              # 2 aUc c + (2 aUb / 3) b
+        out += (self.lap @ Wm.reshape(N, 3 * S)).reshape(self.n3, S)
+        out += Lt
+        return out
 
-    for t in range(T):
-        Lt = aE_e + lin[t][:, None]
+    def iterate(self, X, Lt, K, cols=None):
+        """K plain iterations on X (3N, S') in place; ``cols`` picks the settings' weights."""
+        sel = slice(None) if cols is None else cols
+        wc = self.wc_all[sel].astype(self.dt)
+        wb = self.wb_all[sel].astype(self.dt)
+        eta_row = self.etas[sel][None, :].astype(self.dt)
+        G = np.empty_like(X)
         for _ in range(K):
-            grad(X, Lt, G)
-            np.multiply(G, eta_row, out=G)
-            np.subtract(X, G, out=X)
+            self.grad(X, Lt, wc, wb, G)
+            G *= eta_row
+            X -= G
             np.maximum(X, 0.0, out=X)
             np.minimum(X, 1.0, out=X)
+        return X
+
+
+def _batch_plain(C_hat, Cp, y_des, D, Wt, etas, e, adj, K, X0, pwv, record, dt):
+    """Every setting runs the K plain iterations of every step (any plant ``C_plant``)."""
+    T, m3 = D.shape
+    S, n3 = X0.shape
+    N = n3 // 3
+    lapd = laplacian(adj, N)
+    pc = _PlainColumns(2.0 * (C_hat.T @ Cp), lapd, Wt, etas, dt)
+    X = np.ascontiguousarray(X0.T, dtype=dt)                        # (3N, S)
+    lin = (2.0 * ((D - y_des) @ C_hat)).astype(dt)                  # (T, 3N)
+    aE_e = (e[:, None] * Wt[None, :, 2]).astype(dt)                 # (3N, S)
+    Us = np.empty((S, T, n3), dtype=dt) if record else None
+    Ys = np.empty((S, T, m3), dtype=dt) if record else None
+    PW, Jt, KK = np.empty((S, T)), np.empty((S, T)), np.empty((S, T))
+    G = np.empty_like(X)
+    for t in range(T):
+        Lt = aE_e + lin[t][:, None]
+        pc.iterate(X, Lt, K)
         # end-of-step figures, in the same (3N, S) layout
         Xd = X.astype(float)
         Yt = Xd.T @ Cp.T + D[t]  # (S, 3M)
@@ -535,11 +659,143 @@ def run_batch(C_hat, y_des, D, weights, *, adjacency, e, iterations: int = 30, u
         muUb = np.einsum("ns,ns->s", b, lapd @ b)
         Jt[:, t] = (np.einsum("sm,sm->s", r, r) + Wt[:, 0] * muUc + Wt[:, 1] * muUb
                     + Wt[:, 2] * (e @ Xd))
-        Gd = grad(X, Lt, G).astype(float)
+        Gd = pc.grad(X, Lt, pc.wc_all.astype(dt), pc.wb_all.astype(dt), G).astype(float)
         step = Xd - np.clip(Xd - etas[None, :] * Gd, 0.0, 1.0)
         KK[:, t] = np.sqrt(np.einsum("is,is->s", step, step)) / etas
         PW[:, t] = pwv @ Xd
         if record:
             Us[:, t] = X.T
             Ys[:, t] = Yt
-    return BatchTrace(u=Us, y=Ys, power_w=PW, J=Jt, kkt=KK, eta=etas, u_final=X.T.astype(float))
+    return BatchTrace(u=Us, y=Ys, power_w=PW, J=Jt, kkt=KK, eta=etas, u_final=X.T.astype(float),
+                      jumps=np.zeros(S, dtype=np.intp))
+
+
+def _batch_grouped(C_hat, G0, y_des, D, Wt, etas, e, adj, K, X0, pwv, record, dt):
+    """Settings grouped by (aUc, aUb, eta); each group shares H and the jump operator.
+
+    Per step, for every group (its settings are rows a:b of X, (S, 3N)), one product
+    ``X_g [H | M_K H]`` gives ``H u`` (the gradient, for the previous step's J and kkt) and
+    ``M_K H u`` (the jump ``delta = M_K H u + M_K lin_t + aE M_K e``); a setting jumps when
+    the ball of radius ``||delta||`` around its ``u`` lies in the box, else it runs the K
+    plain iterations (all such settings together, :class:`_PlainColumns`). The figures::
+
+        g = H u + lin_t + aE e,   J = u . (H u / 2 + lin_t + aE e) + ||d_t - y_des||^2
+
+    (J is quadratic with Hessian H). Groups are processed in chunks whose operators fit
+    in :data:`_GROUP_OPS_BYTES`; settings are independent, so chunks run one after another.
+    """
+    T, m3 = D.shape
+    S, n3 = X0.shape
+    N = n3 // 3
+    keys: dict = {}
+    gid = np.array([keys.setdefault((float(w[0]), float(w[1]), float(h)), len(keys))
+                    for w, h in zip(Wt, etas)], dtype=np.intp)
+    order = np.argsort(gid, kind="stable")
+    per_group = 3 * n3 * n3 * 8
+    groups_per_chunk = max(1, _GROUP_OPS_BYTES // per_group)
+    key_list = list(keys)
+    Us = np.empty((S, T, n3), dtype=dt) if record else None
+    Ys = np.empty((S, T, m3), dtype=dt) if record else None
+    PW, Jt, KK = np.empty((S, T)), np.empty((S, T)), np.empty((S, T))
+    u_final = np.empty((S, n3))
+    jumps = np.zeros(S, dtype=np.intp)
+    lapd = laplacian(adj, N)
+    Q2 = 2.0 * G0
+    Lin = 2.0 * ((D - y_des) @ C_hat)                     # (T, 3N)
+    c0 = np.einsum("tm,tm->t", D - y_des, D - y_des)      # ||d_t - y_des||^2
+    for g0 in range(0, len(key_list), groups_per_chunk):
+        chunk_groups = range(g0, min(len(key_list), g0 + groups_per_chunk))
+        rows = order[np.isin(gid[order], chunk_groups)]  # settings of the chunk, group order
+        res = _grouped_chunk(rows, gid, key_list, chunk_groups, Q2, lapd, Lin, c0, C_hat, D,
+                             Wt, etas, e, adj, K, X0, pwv, record, np.dtype(float))
+        PW[rows], Jt[rows], KK[rows], u_final[rows], jumps[rows] = res[:5]
+        if record:
+            Us[rows], Ys[rows] = res[5], res[6]
+    return BatchTrace(u=Us, y=Ys, power_w=PW, J=Jt, kkt=KK, eta=etas, u_final=u_final,
+                      jumps=jumps)
+
+
+def _grouped_chunk(rows, gid, key_list, chunk_groups, Q2, lapd, Lin, c0, C_hat, D, Wt, etas,
+                   e, adj, K, X0, pwv, record, dt):
+    """The whole time loop for the settings ``rows`` (sorted by group); see _batch_grouped.
+    The states, operators and plain iterations are in ``dt`` (float64 from run_batch: J
+    from ``H u`` loses the accuracy float32 would need), the decompositions and the figures
+    in float64."""
+    T, m3 = D.shape
+    n3 = Q2.shape[0]
+    N = n3 // 3
+    S = len(rows)
+    g_rows = gid[rows]
+    X = X0[rows].astype(dt)                               # (S, 3N), group order
+    aE = Wt[rows, 2]
+    eta_r = etas[rows]
+    ops = []                                              # (a, b, OpT, Mk or None)
+    aE_Mke = np.zeros((S, n3))
+    can_jump = np.zeros(S, dtype=bool)
+    for q in chunk_groups:
+        a, b = np.searchsorted(g_rows, q, "left"), np.searchsorted(g_rows, q, "right")
+        aUc, aUb, eta_q = key_list[q]
+        H = Q2 + regulariser_matrix(adj, N, (aUc, aUb, 0.0))
+        parts = _jump_parts(H, eta_q, K)
+        if parts is None:
+            ops.append((a, b, H.astype(dt), None))
+            continue
+        V, s_mk, s_mkh = parts
+        Mk = (V * s_mk) @ V.T
+        MkH = (V * s_mkh) @ V.T
+        ops.append((a, b, np.hstack([H, MkH]).astype(dt), Mk))
+        aE_Mke[a:b] = aE[a:b, None] * (Mk @ e)[None, :]
+        can_jump[a:b] = True
+    aE_Mke = aE_Mke.astype(dt)
+    pc = _PlainColumns(Q2, lapd, Wt[rows], eta_r, dt)
+    P = np.zeros((S, 2 * n3), dtype=dt)
+    HX, Delta = P[:, :n3], P[:, n3:]
+    PW, Jt, KK = np.empty((S, T)), np.empty((S, T)), np.empty((S, T))
+    Us = np.empty((S, T, n3)) if record else None
+    Ys = np.empty((S, T, m3)) if record else None
+    block = 256
+    MkLin: list = []
+    n_jumps = np.zeros(S, dtype=np.intp)
+
+    def products():
+        for a, b, OpT, _ in ops:
+            if b > a:
+                P[a:b, :OpT.shape[1]] = X[a:b] @ OpT
+
+    def figures(t):
+        """J, kkt, power (and u, y) of step t from X (its end) and HX = H X."""
+        Xd, HXd = X.astype(float, copy=False), HX.astype(float, copy=False)
+        lin = Lin[t][None, :] + aE[:, None] * e[None, :]
+        g = HXd + lin
+        Jt[:, t] = np.einsum("ij,ij->i", Xd, 0.5 * HXd + lin) + c0[t]
+        step = Xd - np.clip(Xd - eta_r[:, None] * g, 0.0, 1.0)
+        KK[:, t] = np.sqrt(np.einsum("ij,ij->i", step, step)) / eta_r
+        PW[:, t] = Xd @ pwv
+        if record:
+            Us[:, t] = Xd
+            Ys[:, t] = Xd @ C_hat.T + D[t]
+
+    for t in range(T):
+        if t % block == 0:  # M_K lin_t for the next block of steps, one product per group
+            MkLin = [None if Mk is None else (Lin[t:t + block] @ Mk).astype(dt)
+                     for _, _, _, Mk in ops]
+        products()
+        if t:
+            figures(t - 1)
+        for (a, b, _, Mk), ml in zip(ops, MkLin):
+            if Mk is not None and b > a:
+                Delta[a:b] += ml[t % block]
+        Delta += aE_Mke
+        r = np.sqrt(np.einsum("ij,ij->i", Delta, Delta))
+        ok = can_jump & (X.min(axis=1) >= r) & (X.max(axis=1) <= 1.0 - r)
+        X[ok] -= Delta[ok]
+        n_jumps += ok
+        if not ok.all():
+            idx = np.flatnonzero(~ok)
+            Xc = np.ascontiguousarray(X[idx].T)
+            Lt = (Lin[t][:, None] + e[:, None] * aE[idx][None, :]).astype(dt)
+            X[idx] = pc.iterate(Xc, Lt, K, idx).T
+    products()
+    figures(T - 1)
+    out = (PW, Jt, KK, X.astype(float), n_jumps)
+    return out + ((Us, Ys) if record else ())

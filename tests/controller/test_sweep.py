@@ -1,0 +1,82 @@
+"""run_batch's grouped exact jump: every setting's result equals its own run (the loop over
+``run``) and the plain batch iteration, whatever the grouping, chunking and start."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from lightloop.controller import core, loop
+from lightloop.controller.core import Weights
+from lightloop.controller.loop import LinearPlant, run, run_batch
+
+
+def _args(b):
+    e = core.energy_weights(b.power_w, b.n_fixtures)
+    return e, b.C @ np.tile([0.48, 0.5, 0.52], b.n_fixtures)
+
+
+def _grid():
+    """3 x 2 (aUc, aUb) groups x 4 energy weights: 6 Hessians for 24 settings; the large
+    energy weights drive fixtures to their bounds, so some steps cannot jump."""
+    return np.array([(a, b, c) for a in (0.0, 1.0, 0.3) for b in (0.001, 1.0)
+                     for c in (0.0, 0.05, 3.0, 10.0)])
+
+
+def _assert_same(bt, s, tr):
+    np.testing.assert_allclose(bt.u[s], tr.u, atol=1e-11)
+    np.testing.assert_allclose(bt.y[s], tr.y, atol=1e-10)
+    np.testing.assert_allclose(bt.power_w[s], tr.power_w, rtol=1e-10)
+    # J from H u (grouped) vs from the readings (run): equal to rounding of ||d - y_des||^2
+    np.testing.assert_allclose(bt.J[s], tr.J, rtol=1e-9, atol=1e-10)
+    np.testing.assert_allclose(bt.kkt[s], tr.kkt, rtol=1e-6, atol=1e-8)
+    assert bt.eta[s] == pytest.approx(tr.eta[0], rel=1e-14)
+
+
+def test_grouped_sweep_equals_the_loop_over_run(toy_sunny):
+    b = toy_sunny
+    e, y_des = _args(b)
+    W = _grid()
+    bt = run_batch(b.C, y_des, b.D, W, adjacency=b.adjacency_index, e=e, power_w=b.power_w)
+    total_jumps = 0
+    for s, w in enumerate(W):
+        tr = run(b.C, y_des, LinearPlant(b.C, b.D), b.n_times, adjacency=b.adjacency_index,
+                 e=e, weights=Weights(*w), power_w=b.power_w)
+        _assert_same(bt, s, tr)
+        total_jumps += bt.jumps[s]
+    # both branches ran: some setting-steps jumped, some iterated (clips acted)
+    assert 0 < total_jumps < len(W) * b.n_times
+    assert np.any(bt.jumps == 0) and np.any(bt.jumps > 0)
+
+
+def test_grouped_equals_plain_batch_chunked_and_unsorted(toy_sunny, monkeypatch):
+    """Settings in any order, operators processed one group per chunk, per-setting starts
+    and no recording: the same figures as the plain batch iteration."""
+    b = toy_sunny
+    e, y_des = _args(b)
+    W = _grid()[np.random.default_rng(0).permutation(len(_grid()))]
+    u0 = np.random.default_rng(1).uniform(0.2, 0.8, (len(W), b.C.shape[1]))
+    kw = dict(adjacency=b.adjacency_index, e=e, power_w=b.power_w, u0=u0)
+    plain = run_batch(b.C, y_des, b.D, W, accelerate=False, **kw)
+    monkeypatch.setattr(loop, "_GROUP_OPS_BYTES", 1)  # one group per chunk
+    grouped = run_batch(b.C, y_des, b.D, W, record=False, **kw)
+    assert grouped.u is None and grouped.jumps.sum() > 0 and plain.jumps.sum() == 0
+    np.testing.assert_allclose(grouped.u_final, plain.u_final, atol=1e-11)
+    np.testing.assert_allclose(grouped.J, plain.J, rtol=1e-9, atol=1e-10)
+    np.testing.assert_allclose(grouped.kkt, plain.kkt, rtol=1e-6, atol=1e-8)
+    np.testing.assert_allclose(grouped.power_w, plain.power_w, rtol=1e-10)
+
+
+def test_grouped_sweep_with_an_explicit_step_size_and_no_daylight(toy):
+    """A fixed eta (one group per (aUc, aUb)) and a run without daylight (n_steps)."""
+    e, y_des = _args(toy)
+    W = np.array([(1.0, 0.01, 0.0), (1.0, 0.01, 0.5), (0.0, 0.0, 0.2)])
+    eta = 0.5 * core.step_size(toy.C, toy.adjacency_index, (1.0, 0.01, 0.0))
+    bt = run_batch(toy.C, y_des, None, W, adjacency=toy.adjacency_index, e=e, eta=eta,
+                   n_steps=12)
+    for s, w in enumerate(W):
+        tr = run(toy.C, y_des, LinearPlant(toy.C), 12, adjacency=toy.adjacency_index, e=e,
+                 weights=Weights(*w), eta=eta)
+        np.testing.assert_allclose(bt.u[s], tr.u, atol=1e-11)
+        np.testing.assert_allclose(bt.J[s], tr.J, rtol=1e-9, atol=1e-10)
+    assert bt.jumps.sum() > 0
