@@ -22,6 +22,7 @@ key by key, in ``docs/controller.md``)::
     initial_u = [0.1, 0.1, 0.1]
     daylight = true
     steps = 144
+    law = "paper"                                # or "apg" (accelerated, docs/controller.md)
     [noise]
     std = 0.0
     seed = 1
@@ -53,7 +54,7 @@ from ..bundle import (Bundle, BundleError, OutputError, UserError, atomic_write_
                       load_bundle)
 from ..controller.core import Weights
 from ..controller.energy import DEFAULT_WINDOW, parse_clock
-from ..controller.loop import Trace, seconds_from_times
+from ..controller.loop import LAWS, Trace, seconds_from_times
 from .simulate import DEFAULT_INITIAL, DEFAULT_SETPOINT, simulate, time_axis
 
 WEIGHT_KEYS = Weights._fields
@@ -86,6 +87,7 @@ class Scenario:
     step_seconds: float | None = None
     duration_s: float | None = None
     eta: float | None = None
+    law: str = "paper"
     noise_std: float = 0.0
     seed: int | None = None
     window: tuple[str, str] | None = DEFAULT_WINDOW
@@ -104,7 +106,7 @@ _SCHEMA: dict[str, Any] = {
     "weights": {"alpha_Uc": "weight", "alpha_Ub": "weight", "alpha_E": "weight",
                 "schedule": "schedule"},
     "run": {"iterations": "posint", "initial_u": "rgb", "daylight": "bool", "steps": "posint",
-            "step_seconds": "posnum", "duration_s": "posnum", "eta": "posnum"},
+            "step_seconds": "posnum", "duration_s": "posnum", "eta": "posnum", "law": "law"},
     "noise": {"std": "nonneg", "seed": "seed"},
     "energy": {"window": "window", "baseline": "str"},
 }
@@ -116,6 +118,7 @@ _EXPECT = {
     "posint": "an integer >= 1", "bool": "true or false", "posnum": "a number > 0",
     "nonneg": "a number >= 0", "int": "an integer", "seed": "an integer in [0, 2**63)",
     "window": "[\"HH:MM\", \"HH:MM\"] or \"all\"",
+    "law": " or ".join(f'"{x}"' for x in LAWS),
 }
 
 
@@ -143,6 +146,10 @@ def _check(path: Path, key: str, kind: str, v):
         return v
     if kind == "bool":
         if not isinstance(v, bool):
+            raise bad
+        return v
+    if kind == "law":
+        if v not in LAWS:
             raise bad
         return v
     if kind in ("posint", "int", "seed"):
@@ -253,7 +260,8 @@ def load_scenario(path) -> Scenario:
         iterations=vals.get("run.iterations", 30), initial_u=vals.get("run.initial_u", DEFAULT_INITIAL),
         daylight=vals.get("run.daylight", True), steps=vals.get("run.steps"),
         step_seconds=vals.get("run.step_seconds"), duration_s=vals.get("run.duration_s"),
-        eta=vals.get("run.eta"), noise_std=vals.get("noise.std", 0.0), seed=vals.get("noise.seed"),
+        eta=vals.get("run.eta"), law=vals.get("run.law", "paper"),
+        noise_std=vals.get("noise.std", 0.0), seed=vals.get("noise.seed"),
         window=vals.get("energy.window", DEFAULT_WINDOW), baseline=vals.get("energy.baseline"),
     )
 
@@ -421,7 +429,7 @@ def run_scenario(scn: Scenario, overrides: dict | None = None, *,
             bundle, model=model, setpoint_u=usp, y_des=y_des, weights=W, iterations=iterations,
             initial_u=scn.initial_u, daylight=scn.daylight, steps=n_steps if not times else len(times),
             step_seconds=None if times else dt, noise_std=scn.noise_std, seed=scn.seed, plant=plant,
-            energy_window=scn.window, baseline=baseline, eta=scn.eta)
+            energy_window=scn.window, baseline=baseline, eta=scn.eta, law=scn.law)
     except BundleError as e:
         raise ScenarioError(f"{scn.path}: {e}") from None
     if not all(np.all(np.isfinite(a)) for a in (trace.u, trace.y, trace.J)):
