@@ -10,6 +10,8 @@ exit status is 2. None of the command modules imports bpy at import time.
 from __future__ import annotations
 
 import argparse
+import contextlib
+import os
 import sys
 
 from . import __version__
@@ -34,6 +36,53 @@ class LightloopError(UserError):
     """A user-facing error raised by the top-level command line itself."""
 
 
+#: Environment variables that set the BLAS pool size of a library loaded later (scipy's own
+#: OpenBLAS is loaded on first use, after numpy's), and the override for the commands'.
+_BLAS_ENV = ("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "BLIS_NUM_THREADS")
+BLAS_THREADS_ENV = "LIGHTLOOP_BLAS_THREADS"
+
+
+@contextlib.contextmanager
+def blas_threads(n: int | None = None):
+    """Run the enclosed work with ``n`` BLAS threads (default: ``$LIGHTLOOP_BLAS_THREADS``,
+    else 1; ``LIGHTLOOP_BLAS_THREADS=default`` leaves the libraries' own pools).
+
+    Why one: the controller and the calibration do many small dense products (3N x 3N with
+    N <= a few hundred), where a BLAS thread pool costs more in hand-offs than it gains, and
+    numpy and scipy each bring their own OpenBLAS pool, which stall each other when calls
+    alternate (a day of L-BFGS-B took 300 s with the default pools against 1.85 s on one
+    thread; benchmarks/controller.py prints the ratio). Scoped: the pools already loaded
+    are limited with threadpoolctl and restored on exit; libraries loaded inside (scipy's,
+    on first use) and processes started inside (farm workers) read the environment
+    variables set here, which are restored on exit too.
+    """
+    if n is None:
+        v = os.environ.get(BLAS_THREADS_ENV, "1").strip().lower()
+        if v == "default":
+            yield
+            return
+        try:
+            n = int(v)
+        except ValueError:
+            raise LightloopError(f"${BLAS_THREADS_ENV} must be a number of threads >= 1 or "
+                                 f"'default', got {v!r}") from None
+    if n < 1:
+        raise LightloopError(f"BLAS threads must be >= 1, got {n}")
+    from threadpoolctl import threadpool_limits
+
+    saved = {k: os.environ.get(k) for k in _BLAS_ENV}
+    for k, v in saved.items():
+        if v is None:
+            os.environ[k] = str(n)
+    try:
+        with threadpool_limits(limits=n, user_api="blas"):
+            yield
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="lightloop",
@@ -53,7 +102,8 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 0
     try:
-        rc = args.func(args)
+        with blas_threads():
+            rc = args.func(args)
     except KeyboardInterrupt:
         print("\nlightloop: interrupted; finished work is kept, rerun to resume", file=sys.stderr)
         return 130
