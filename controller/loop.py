@@ -189,7 +189,7 @@ def _jump_parts(H: np.ndarray, eta: float, K: int):
         M_K = eta sum_{j<K} (I - eta H)^j = V diag(s_mk) V^T,
         M_K H = I - (I - eta H)^K        = V diag(s_mkh) V^T,
 
-    returned as ``(V, s_mk, s_mkh)``, or None when the exact-jump argument does not hold
+    returned as ``(V, s_mk, s_mkh, x)``, or None when the exact-jump argument does not hold
     (``eta lambda`` outside [0, 1]). ``s_mk = (1 - (1 - x)^K) / lambda`` with ``x = eta
     lambda``, written stably (``expm1``/``log1p``; ``K eta`` at ``x = 0``)."""
     lam, V = np.linalg.eigh(0.5 * (H + H.T))
@@ -202,7 +202,18 @@ def _jump_parts(H: np.ndarray, eta: float, K: int):
         # 1 - (1-x)^K, and sum_{j<K} (1-x)^j = (1 - (1-x)^K) / x (K at x = 0)
         one_minus = np.where(x >= 1.0, 1.0, -np.expm1(K * np.log1p(-np.minimum(x, 1 - 1e-16))))
         s = np.where(x > 1e-12, one_minus / x, K - 0.5 * K * (K - 1) * x)
-    return V, eta * s, one_minus
+    return V, eta * s, one_minus, x
+
+
+def _trajectory_weights(x: np.ndarray, K: int) -> np.ndarray:
+    """(3N, K): ``S[j, k-1] = sum_{i<k} (1 - x_j)^i = (1 - (1 - x_j)^k) / x_j`` (k at x = 0),
+    so the k-th unclipped iterate is ``u_k = u_0 - V (S[:, k-1] * V^T eta g_0)``."""
+    k = np.arange(1, K + 1, dtype=float)[None, :]
+    xx = x[:, None]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        S = np.where(xx > 1e-12, -np.expm1(k * np.log1p(-np.minimum(xx, 1 - 1e-16))) / xx,
+                     k - 0.5 * k * (k - 1) * xx)
+    return np.where(xx >= 1.0, 1.0, S)
 
 
 # ---------------------------------------------------------------------------------------
@@ -313,7 +324,8 @@ def _run_linear(C_hat, G0, y_des, plant, n_steps, K, adj, e, W, etas, u, rng, no
     cache: dict = {}
 
     def operators(q):
-        """(A, M_K H, H) for weight setting q, built on first use (kept for few settings)."""
+        """(A, M_K H, H, (V, S)) for weight setting q, built on first use (kept for few
+        settings); the last two are None without the exact jump."""
         if q in cache:
             return cache[q]
         if len(cache) >= _MAX_JUMP_KEYS:
@@ -321,13 +333,14 @@ def _run_linear(C_hat, G0, y_des, plant, n_steps, K, adj, e, W, etas, u, rng, no
         aUc, aUb, eta_q = keys[q]
         H = Q2 + regulariser_matrix(adj, N, (aUc, aUb, 0.0))
         parts = _jump_parts(H, eta_q, K) if use_jump else None
-        MkH = None
+        MkH = traj = None
         if parts is not None:
-            V, s_mk, s_mkh = parts
+            V, s_mk, s_mkh, x = parts
             rows = idx == q
             MkLin[rows] = Lin[rows] @ ((V * s_mk) @ V.T)
             MkH = (V * s_mkh) @ V.T
-        cache[q] = (np.eye(n3) - eta_q * H, MkH, H)
+            traj = (V, np.ascontiguousarray(V.T), _trajectory_weights(x, K))
+        cache[q] = (np.eye(n3) - eta_q * H, MkH, H, traj)
         return cache[q]
 
     U = np.empty((n_steps, n3))
@@ -336,7 +349,7 @@ def _run_linear(C_hat, G0, y_des, plant, n_steps, K, adj, e, W, etas, u, rng, no
     idx_list = idx.tolist()
     for t in range(n_steps):
         q = idx_list[t]
-        A, MkH, H = operators(q)
+        A, MkH, H, traj = operators(q)
         if law == "apg":
             u = _apg_step_linear(u, H, A, Lin[t], cLin[t], keys[q][2], K)
             U[t] = u
@@ -349,16 +362,29 @@ def _run_linear(C_hat, G0, y_des, plant, n_steps, K, adj, e, W, etas, u, rng, no
                 u = _clip(A @ u - cn[k], 0.0, 1.0)
             U[t] = u
             continue
-        if MkH is not None:  # exact jump: u_K = u_0 - M_K g_0 when no clip can act
+        lo, hi = float(u.min()), float(u.max())
+        if MkH is not None and lo > 0.0 and hi < 1.0:
+            # exact jump: u_K = u_0 - M_K g_0 when no clip can act (none at a bound: r > 0)
             delta = MkH @ u
             delta += MkLin[t]
             r = math.sqrt(float(delta @ delta))
-            if u.min() >= r and u.max() <= 1.0 - r:
+            if lo >= r and hi <= 1.0 - r:
                 u = u - delta
                 U[t] = u
                 jumps += 1
                 continue
-        u = _plain_step(u, A, cLin[t], K)
+        v = A @ u
+        v -= cLin[t]  # iteration 1 before its clip
+        if traj is not None and v.min() >= 0.0 and v.max() <= 1.0:
+            # no clip acted in iteration 1: if none acts in any of the K, jump
+            Vm, Vt, S = traj
+            steps = Vm @ (S * (Vt @ (u - v))[:, None])  # u_0 - u_k, k = 1..K, unclipped
+            if np.all(steps.max(axis=1) <= u) and np.all(steps.min(axis=1) >= u - 1.0):
+                u = u - steps[:, K - 1]
+                U[t] = u
+                jumps += 1
+                continue
+        u = _plain_step(_clip(v, 0.0, 1.0), A, cLin[t], K - 1)
         U[t] = u
     Y = U @ C.T + Dd
     if y_noise is not None:
@@ -367,7 +393,7 @@ def _run_linear(C_hat, G0, y_des, plant, n_steps, K, adj, e, W, etas, u, rng, no
 
 
 def _plain_step(u, A, c, K):
-    """The K plain iterations ``u <- clip(A u - c, 0, 1)`` of one step (c = eta lin_t)."""
+    """K plain iterations ``u <- clip(A u - c, 0, 1)`` (c = eta lin_t)."""
     buf = np.empty_like(u)
     u = u.copy()
     for _ in range(K):
@@ -740,7 +766,7 @@ def _grouped_chunk(rows, gid, key_list, chunk_groups, Q2, lapd, Lin, c0, C_hat, 
         if parts is None:
             ops.append((a, b, H.astype(dt), None))
             continue
-        V, s_mk, s_mkh = parts
+        V, s_mk, s_mkh, _ = parts
         Mk = (V * s_mk) @ V.T
         MkH = (V * s_mkh) @ V.T
         ops.append((a, b, np.hstack([H, MkH]).astype(dt), Mk))

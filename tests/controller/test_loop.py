@@ -243,3 +243,27 @@ def test_many_distinct_weight_settings(toy):
                          toy.adjacency_index, kw["e"], W, np.full(toy.C.shape[1], 0.1), tr.eta)
     np.testing.assert_allclose(tr.u, ref, atol=1e-11)
     assert len(set(tr.eta)) == T
+
+
+@pytest.mark.parametrize("room", ["toy", "toy_sunny"])
+def test_exact_jump_is_taken_on_exactly_the_steps_where_no_clip_acts(room, request):
+    """The jump's tests (the ball around u, then the K unclipped iterates themselves) accept
+    a step if and only if the plain iteration's clip does nothing in any of its K updates:
+    as wide as an exact jump can be, and no wider (the result equals the plain loop)."""
+    b = request.getfixturevalue(room)
+    kw, y_des = toy_args(b)
+    tr = run(b.C, y_des, LinearPlant(b.C, b.D), b.n_times, **kw)
+    w = tr.weights[0]
+    A = np.eye(b.C.shape[1]) - tr.eta[0] * core.hessian(b.C, b.adjacency_index, w)
+    lin = 2 * (b.D - y_des) @ b.C + w[2] * kw["e"]
+    u, clip_free = np.full(b.C.shape[1], 0.1), 0
+    for t in range(b.n_times):
+        acted = False
+        for _ in range(30):
+            v = A @ u - tr.eta[t] * lin[t]
+            acted |= bool(v.min() < 0 or v.max() > 1)
+            u = np.clip(v, 0, 1)
+        clip_free += not acted
+    np.testing.assert_allclose(tr.u[-1], u, atol=1e-11)
+    assert tr.jumps == clip_free
+    assert 0 < clip_free < b.n_times or room == "toy"
