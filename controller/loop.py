@@ -205,6 +205,14 @@ def _jump_parts(H: np.ndarray, eta: float, K: int):
     return V, eta * s, one_minus, x
 
 
+def _times_jump_matrix(X: np.ndarray, V: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """``X M`` for ``M = V diag(s) V^T`` (rows of X): through the eigenbasis when X has
+    fewer rows than half of M's order (two thin products instead of forming M, n^3)."""
+    if X.shape[0] < V.shape[0] // 2:
+        return ((X @ V) * s) @ V.T
+    return X @ ((V * s) @ V.T)
+
+
 def _trajectory_weights(x: np.ndarray, K: int) -> np.ndarray:
     """(3N, K): ``S[j, k-1] = sum_{i<k} (1 - x_j)^i = (1 - (1 - x_j)^k) / x_j`` (k at x = 0),
     so the k-th unclipped iterate is ``u_k = u_0 - V (S[:, k-1] * V^T eta g_0)``."""
@@ -337,9 +345,9 @@ def _run_linear(C_hat, G0, y_des, plant, n_steps, K, adj, e, W, etas, u, rng, no
         if parts is not None:
             V, s_mk, s_mkh, x = parts
             rows = idx == q
-            MkLin[rows] = Lin[rows] @ ((V * s_mk) @ V.T)
+            MkLin[rows] = _times_jump_matrix(Lin[rows], V, s_mk)
             MkH = (V * s_mkh) @ V.T
-            traj = (V, np.ascontiguousarray(V.T), _trajectory_weights(x, K))
+            traj = (V, np.ascontiguousarray(V.T), np.abs(V), _trajectory_weights(x, K))
         cache[q] = (np.eye(n3) - eta_q * H, MkH, H, traj)
         return cache[q]
 
@@ -376,11 +384,9 @@ def _run_linear(C_hat, G0, y_des, plant, n_steps, K, adj, e, W, etas, u, rng, no
         v = A @ u
         v -= cLin[t]  # iteration 1 before its clip
         if traj is not None and v.min() >= 0.0 and v.max() <= 1.0:
-            # no clip acted in iteration 1: if none acts in any of the K, jump
-            Vm, Vt, S = traj
-            steps = Vm @ (S * (Vt @ (u - v))[:, None])  # u_0 - u_k, k = 1..K, unclipped
-            if np.all(steps.max(axis=1) <= u) and np.all(steps.min(axis=1) >= u - 1.0):
-                u = u - steps[:, K - 1]
+            u_next = _unclipped_jump(u, v, traj, K)  # no clip acted in iteration 1: in K?
+            if u_next is not None:
+                u = u_next
                 U[t] = u
                 jumps += 1
                 continue
@@ -390,6 +396,28 @@ def _run_linear(C_hat, G0, y_des, plant, n_steps, K, adj, e, W, etas, u, rng, no
     if y_noise is not None:
         Y += y_noise
     return U, Y, jumps
+
+
+def _unclipped_jump(u, v, traj, K):
+    """``u_K`` if none of the K unclipped iterates from ``u`` leaves the box, else None.
+
+    In the eigenbasis of H the iterates are ``u_k = u - V (S[:, k-1] * c)`` with
+    ``c = V^T eta g_0 = V^T (u - v)`` (``v = u - eta g_0`` is iteration 1 before its clip)
+    and ``0 <= S[:, k-1] <= S[:, K-1]``. First the per-channel bound
+    ``|u_k - u|_i <= (|V| (S[:, K-1] |c|))_i`` (three products; it is much tighter than the
+    ball of radius ``||u_K - u||`` in a large room, where that radius grows like sqrt(3N));
+    if it does not settle the question, the K iterates themselves, one (3N x 3N)(3N x K)
+    product. Either test passing means no clip acts: the K plain iterations are exactly
+    ``u_K``."""
+    V, Vt, absV, S = traj
+    c = Vt @ (u - v)
+    bound = absV @ (S[:, K - 1] * np.abs(c))
+    if np.all(bound <= u) and np.all(bound <= 1.0 - u):
+        return u - V @ (S[:, K - 1] * c)
+    steps = V @ (S * c[:, None])  # u_0 - u_k, k = 1..K, unclipped
+    if np.all(steps.max(axis=1) <= u) and np.all(steps.min(axis=1) >= u - 1.0):
+        return u - steps[:, K - 1]
+    return None
 
 
 def _plain_step(u, A, c, K):
@@ -770,7 +798,7 @@ def _grouped_chunk(rows, gid, key_list, chunk_groups, Q2, lapd, Lin, c0, C_hat, 
         Mk = (V * s_mk) @ V.T
         MkH = (V * s_mkh) @ V.T
         ops.append((a, b, np.hstack([H, MkH]).astype(dt), Mk))
-        aE_Mke[a:b] = aE[a:b, None] * (Mk @ e)[None, :]
+        aE_Mke[a:b] = aE[a:b, None] * (Mk @ e)[None, :]  # Mk is used for every block of steps
         can_jump[a:b] = True
     aE_Mke = aE_Mke.astype(dt)
     pc = _PlainColumns(Q2, lapd, Wt[rows], eta_r, dt)
