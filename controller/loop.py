@@ -23,6 +23,10 @@ with ``C_hat^T d_t`` for all steps precomputed in one matrix product. When addit
 provably stay inside the box, the K iterations are done in one exact jump
 ``u_K = u_0 - M_K g_0`` with ``M_K = eta sum_{j<K} A^j`` (see docs/controller.md,
 "Exact jump"); this is the same sequence, only without the clips that would do nothing.
+:func:`run_batch` does the same for many weight settings, grouped by their Hessian.
+
+``law="apg"`` replaces the paper's update by an accelerated projected gradient with the
+same readings (:func:`_run_general`).
 """
 
 from __future__ import annotations
