@@ -11,9 +11,10 @@ change points -> the law's per-step weights), ``simulate`` (one run on a bundle)
 ``lightloop twin``). Never imports bpy. See docs/controller.md and docs/architecture.md.
 """
 
-from .simulate import simulate
 from .spec import Scenario, ScenarioError, load_scenario, run_scenario, write_outputs
 from .testbed import Exp4, plot_comparison, run_exp4
 
-__all__ = ["simulate", "Scenario", "ScenarioError", "load_scenario", "run_scenario",
-           "write_outputs", "Exp4", "plot_comparison", "run_exp4"]
+# ``simulate`` is not re-exported here: the name is the module scenario/simulate.py, and a
+# function of the same name on the package would hide it (import it from scenario.simulate)
+__all__ = ["Scenario", "ScenarioError", "load_scenario", "run_scenario", "write_outputs",
+           "Exp4", "plot_comparison", "run_exp4"]
