@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import datetime as _dt
 import json
-import math
 import os
 import shutil
 import tempfile
@@ -32,6 +31,8 @@ import numpy as np
 
 from .atomic import swap_in_dir
 from .errors import UserError
+from .schema import (Array, Field, Id, Limit, Number, Object, OneOf, Reader, Schema, Text, Vector,
+                     check_pairs, unique_ids)
 
 FORMAT = "lightloop-bundle"
 VERSION = 1
@@ -43,6 +44,19 @@ LIGHTMAPS = "lightmaps"
 
 class BundleError(UserError, ValueError):
     """A bundle (or part of one) is malformed. The message names file, field and fix."""
+
+
+class HasIds:
+    """``fixture_ids`` and ``sensor_ids`` of anything with ``fixtures`` and ``sensors`` whose
+    items have an ``id`` (a :class:`Bundle`, the farm's room spec)."""
+
+    @property
+    def fixture_ids(self) -> list[str]:
+        return [f.id for f in self.fixtures]  # type: ignore[attr-defined]
+
+    @property
+    def sensor_ids(self) -> list[str]:
+        return [s.id for s in self.sensors]  # type: ignore[attr-defined]
 
 
 @dataclass
@@ -76,7 +90,7 @@ class Sensor:
 
 
 @dataclass
-class Bundle:
+class Bundle(HasIds):
     """An in-memory bundle. Arrays are float64 and share one unit (see ``lux_per_unit``).
 
     Row ``3m+k`` of ``C``/``D`` is sensor ``m`` channel ``k``; column ``3n+k`` of ``C`` is
@@ -110,14 +124,6 @@ class Bundle:
     @property
     def n_times(self) -> int:
         return int(self.D.shape[0])
-
-    @property
-    def fixture_ids(self) -> list[str]:
-        return [f.id for f in self.fixtures]
-
-    @property
-    def sensor_ids(self) -> list[str]:
-        return [s.id for s in self.sensors]
 
     def fixture_index(self, fid: str) -> int:
         try:
@@ -188,97 +194,91 @@ class Bundle:
 
 
 # ---------------------------------------------------------------------------------------
-# validation helpers
+# validation: the manifest's schema (bundle/schema.py), then the checks across fields
 # ---------------------------------------------------------------------------------------
 def _err(where: str, fld: str, msg: str) -> BundleError:
     return BundleError(f"{where}: field '{fld}': {msg}")
 
 
-def _vec(where: str, fld: str, v: Any, n: int) -> tuple[float, ...]:
-    if not isinstance(v, (list, tuple)) or len(v) != n:
-        raise _err(where, fld, f"expected a list of {n} numbers, got {v!r}")
-    try:
-        out = tuple(float(x) for x in v)
-    except (TypeError, ValueError):
-        raise _err(where, fld, f"expected numbers, got {v!r}") from None
-    if not all(math.isfinite(x) for x in out):
-        raise _err(where, fld, f"values must be finite, got {v!r}")
-    return out
+#: The brightest reading a bundle may hold, in lux (80 times the noon sun's ~120 000 lux on
+#: a surface facing it): a larger one is a damaged or mis-scaled file, and products of such
+#: numbers overflow in the control law.
+MAX_LUX = 1e7
+#: Plausibility limits of a manifest (a bundle is one room: coordinates within 100 km).
+LIMITS = {
+    "coordinate": Limit(1e5, "m", "a coordinate in a room", "correct it or re-bake the bundle"),
+    "power_w": Limit(1e5, "W", "a fixture channel's electrical power",
+                     "correct it or re-bake the bundle"),
+}
 
-
-def _check_ids(where: str, fld: str, items: list[dict[str, Any]]) -> list[str]:
-    ids = []
-    for i, it in enumerate(items):
-        if not isinstance(it, dict) or "id" not in it:
-            raise _err(where, f"{fld}[{i}]", "expected an object with an 'id'")
-        if not isinstance(it["id"], str) or not it["id"]:
-            raise _err(where, f"{fld}[{i}].id", f"expected a non-empty string, got {it['id']!r} "
-                       "(ids are names, e.g. \"F01\")")
-        ids.append(it["id"])
-    dup = sorted({x for x in ids if ids.count(x) > 1})
-    if dup:
-        raise _err(where, fld, f"duplicate ids {dup}; every id must be unique")
-    return ids
+_IMAGES_FIX = "; re-bake, or remove the key to drop the images"
+#: The manifest's top level (other keys are kept verbatim in ``Bundle.extra``).
+MANIFEST_SCHEMA = Schema(
+    Field("format", OneOf(FORMAT)),
+    Field("version", OneOf(VERSION, fix="; re-bake the bundle or upgrade lightloop")),
+    Field("channels", OneOf(list(CHANNELS))),
+    Field("room", Text(), missing="missing; give the room's name"),
+    Field("fixtures", Array()),
+    Field("sensors", Array()),
+    Field("adjacency", Array()),
+    Field("times", Array()),
+    Field("units", Object("{'reading': 'normalized', 'lux_per_unit': float}")),
+    Field("site", Object("{latitude, longitude, timezone, ...}"), None),
+    Field("lightmaps", Object("{uv_map, resolution, fixtures, times, ...}", fix=_IMAGES_FIX), None),
+    Field("views", Object("{view name: {location, fixtures, times, ...}}",
+                          values_are_objects=True, fix=_IMAGES_FIX), None),
+    open=True)
+FIXTURE_SCHEMA = Schema(
+    Field("id", Id(strict=True, path_safe=False)),
+    Field("position", Vector(3, unit="m"), limit="coordinate"),
+    Field("size", Vector(2, unit="m")),
+    Field("power_w", Vector(3, unit="W", nonnegative=True), limit="power_w"),
+    open=True)
+SENSOR_SCHEMA = Schema(
+    Field("id", Id(strict=True, path_safe=False)),
+    Field("position", Vector(3, unit="m"), limit="coordinate"),
+    Field("direction", Vector(3, direction=True)),
+    Field("model", Text(allow_empty=True), "ideal-disc"),
+    open=True)
+SITE_SCHEMA = Schema(
+    Field("latitude", Number(-90, 90, hint=" (degrees north)")),
+    Field("longitude", Number(-180, 180, hint=" (degrees east)")),
+    open=True)
+UNITS_SCHEMA = Schema(
+    Field("reading", OneOf("normalized")),
+    Field("lux_per_unit", Number(0, lo_open=True, unit="lux")),
+    open=True)
 
 
 def _validate(man: dict[str, Any], arr: dict[str, np.ndarray], where: str) -> None:
     mf = f"{where}/{MANIFEST}"
     tf = f"{where}/{TRANSPORT}"
-    if man.get("format") != FORMAT:
-        raise _err(mf, "format", f"expected {FORMAT!r}, got {man.get('format')!r}")
-    if man.get("version") != VERSION:
-        raise _err(mf, "version", f"this lightloop reads version {VERSION}, got "
-                   f"{man.get('version')!r}; re-bake the bundle or upgrade lightloop")
-    if list(man.get("channels", [])) != list(CHANNELS):
-        raise _err(mf, "channels", f"expected {list(CHANNELS)}, got {man.get('channels')!r}")
-    if not isinstance(man.get("room"), str) or not man["room"]:
-        raise _err(mf, "room", "expected a non-empty room name")
-    for key in ("fixtures", "sensors", "adjacency", "times"):
-        if not isinstance(man.get(key), list):
-            raise _err(mf, key, f"expected a list, got {type(man.get(key)).__name__}")
-    for key, what in (("lightmaps", "{uv_map, resolution, fixtures, times, ...}"),
-                      ("views", "{view name: {location, fixtures, times, ...}}")):
-        v = man.get(key)
-        if v is not None and not (isinstance(v, dict) and (key != "views" or all(
-                isinstance(x, dict) for x in v.values()))):
-            raise _err(mf, key, f"expected an object {what}, got {type(v).__name__}; re-bake, or "
-                       "remove the key to drop the images")
-    fids = _check_ids(mf, "fixtures", man["fixtures"])
-    sids = _check_ids(mf, "sensors", man["sensors"])
+    r = Reader(mf, BundleError, limits=LIMITS, table="an object")
+    top = r.read(man, "", MANIFEST_SCHEMA)
+    fids = [r.read(f, f"fixtures[{i}]", FIXTURE_SCHEMA)["id"] for i, f in enumerate(top["fixtures"])]
+    sids = [r.read(s, f"sensors[{i}]", SENSOR_SCHEMA)["id"] for i, s in enumerate(top["sensors"])]
+    unique_ids(r, "fixtures", fids)
+    unique_ids(r, "sensors", sids)
     if not fids:
         raise _err(mf, "fixtures", "a bundle needs at least one fixture")
     if not sids:
         raise _err(mf, "sensors", "a bundle needs at least one sensor")
-    for i, f in enumerate(man["fixtures"]):
-        _vec(mf, f"fixtures[{i}].position", f.get("position"), 3)
-        _vec(mf, f"fixtures[{i}].size", f.get("size"), 2)
-        pw = _vec(mf, f"fixtures[{i}].power_w", f.get("power_w"), 3)
-        if min(pw) < 0:
-            raise _err(mf, f"fixtures[{i}].power_w", f"watts must be >= 0, got {list(pw)}")
-    for i, s in enumerate(man["sensors"]):
-        _vec(mf, f"sensors[{i}].position", s.get("position"), 3)
-        d = _vec(mf, f"sensors[{i}].direction", s.get("direction"), 3)
-        if math.hypot(*d) == 0:
-            raise _err(mf, f"sensors[{i}].direction", "direction must be non-zero")
-        if not isinstance(s.get("model", ""), str):
-            raise _err(mf, f"sensors[{i}].model", "expected a string")
-    fset = set(fids)
-    seen = set()
-    for i, pair in enumerate(man["adjacency"]):
-        if not isinstance(pair, (list, tuple)) or len(pair) != 2:
-            raise _err(mf, f"adjacency[{i}]", f"expected [fixture_id, fixture_id], got {pair!r}")
-        a, b = str(pair[0]), str(pair[1])
-        for x in (a, b):
-            if x not in fset:
-                raise _err(mf, f"adjacency[{i}]", f"unknown fixture id {x!r}")
-        if a == b:
-            raise _err(mf, f"adjacency[{i}]", f"a fixture cannot neighbour itself ({a!r})")
-        key = frozenset((a, b))
-        if key in seen:
+    seen: set[frozenset] = set()
+    for i, (a, b) in enumerate(check_pairs(r, "adjacency", top["adjacency"], set(fids))):
+        if frozenset((a, b)) in seen:
             raise _err(mf, f"adjacency[{i}]", f"pair {[a, b]} listed twice; list each pair once")
-        seen.add(key)
+        seen.add(frozenset((a, b)))
+    _check_times(mf, top["times"])
+    if top["site"] is not None:
+        r.read(top["site"], "site", SITE_SCHEMA)
+    lpu = r.read(top["units"], "units", UNITS_SCHEMA)["lux_per_unit"]
+    _check_arrays(tf, arr, len(sids), len(fids), len(top["times"]), lpu)
+
+
+def _check_times(mf: str, times: list) -> None:
+    """ISO-8601 timestamps with a UTC offset, strictly increasing."""
     prev = None
-    for i, t in enumerate(man["times"]):
+    for i, t in enumerate(times):
         try:
             dt = _dt.datetime.fromisoformat(str(t))
         except ValueError:
@@ -288,34 +288,14 @@ def _validate(man: dict[str, Any], arr: dict[str, np.ndarray], where: str) -> No
                        "'2013-06-01T07:00:00-04:00'")
         if prev is not None and dt <= prev:
             raise _err(mf, f"times[{i}]", f"{t!r} is not later than times[{i - 1}] "
-                       f"({man['times'][i - 1]!r}); daylight times must strictly increase "
+                       f"({times[i - 1]!r}); daylight times must strictly increase "
                        "(their gaps are the steps' durations): sort them and drop duplicates")
         prev = dt
-    site = man.get("site")
-    if site is not None:
-        if not isinstance(site, dict):
-            raise _err(mf, "site", "expected an object")
-        for k in ("latitude", "longitude"):
-            if k not in site:
-                raise _err(mf, f"site.{k}", "missing")
-            v = site[k]
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-                raise _err(mf, f"site.{k}", f"expected a number, got {v!r}")
-        if not -90 <= site["latitude"] <= 90:
-            raise _err(mf, "site.latitude", f"must be in [-90, 90], got {site['latitude']}")
-        if not -180 <= site["longitude"] <= 180:
-            raise _err(mf, "site.longitude", f"must be in [-180, 180] (degrees east), got "
-                       f"{site['longitude']}")
-    units = man.get("units")
-    if not isinstance(units, dict):
-        raise _err(mf, "units", "expected {'reading': 'normalized', 'lux_per_unit': float}")
-    if units.get("reading") != "normalized":
-        raise _err(mf, "units.reading", f"expected 'normalized', got {units.get('reading')!r}")
-    lpu = units.get("lux_per_unit")
-    if isinstance(lpu, bool) or not isinstance(lpu, (int, float)) or not math.isfinite(lpu) or lpu <= 0:
-        raise _err(mf, "units.lux_per_unit", f"expected a positive number, got {lpu!r}")
 
-    M, N, T = len(sids), len(fids), len(man["times"])
+
+def _check_arrays(tf: str, arr: dict[str, np.ndarray], M: int, N: int, T: int, lpu: float) -> None:
+    """Shapes against the manifest; values finite, non-negative, not all zero, and at most
+    :data:`MAX_LUX` once converted to lux."""
     for name in ("C", "D"):
         if name not in arr:
             raise _err(tf, name, "missing array")
@@ -346,10 +326,17 @@ def _validate(man: dict[str, Any], arr: dict[str, np.ndarray], where: str) -> No
         if not np.all(np.isfinite(a)):
             bad = np.argwhere(~np.isfinite(a))[0].tolist()
             raise _err(tf, name, f"non-finite value at index {bad}; re-bake that basis")
-        if name != "angle_edges_deg" and np.any(a < 0):
+        if name == "angle_edges_deg":
+            continue
+        if np.any(a < 0):
             bad = np.argwhere(a < 0)[0].tolist()
             raise _err(tf, name, f"negative light ({a[tuple(bad)]:.3g}) at index {bad}; "
                        "light transport is non-negative")
+        if a.size and float(np.max(a)) > MAX_LUX / lpu:
+            bad = np.unravel_index(int(np.argmax(a)), a.shape)
+            raise _err(tf, name, f"{float(a[bad]):.3g} at index {list(map(int, bad))} times "
+                       f"units.lux_per_unit = {lpu:.3g} is more than the plausible {MAX_LUX:.0e} "
+                       "lux; the file is damaged or mis-scaled: re-bake the bundle")
     if arr["C"].size and not np.any(arr["C"] > 0):
         raise _err(tf, "C", "all zero: no fixture reaches any sensor; check the fixtures' power "
                    "and the sensors' placement, then re-bake")

@@ -26,6 +26,10 @@ from pathlib import Path
 from typing import Any
 
 from ..bundle import UserError
+from ..bundle.format import HasIds
+from ..bundle.schema import (Anything, Boolean, Constraint, Field, Id, Integer, Limit, Number,
+                             Object, Reader, Schema, Text, Vector, check_pairs, did_you_mean,
+                             is_number, unique_ids)
 
 FT = 0.3048  # metres per foot
 
@@ -216,7 +220,7 @@ class View:
 
 
 @dataclass(frozen=True)
-class RoomSpec:
+class RoomSpec(HasIds):
     name: str
     size: Vec3  # (W, L, H) metres
     surfaces: dict[str, RGB]  # keys: floor, ceiling, wall-x, wall+x, wall-y, wall+y
@@ -232,15 +236,7 @@ class RoomSpec:
     blend: str | None = None  # a user's own .blend (absolute path) instead of built geometry
     source: str = "<memory>"
 
-    # ---- derived ------------------------------------------------------------------------
-    @property
-    def fixture_ids(self) -> list[str]:
-        return [f.id for f in self.fixtures]
-
-    @property
-    def sensor_ids(self) -> list[str]:
-        return [s.id for s in self.sensors]
-
+    # ---- derived (fixture_ids, sensor_ids: HasIds) ----------------------------------------
     def times(self) -> list[_dt.datetime]:
         """The daylight schedule as timezone-aware datetimes (empty without daylight)."""
         if self.daylight is None or self.site is None:
@@ -264,120 +260,220 @@ class RoomSpec:
 
 
 # ---------------------------------------------------------------------------------------
-# a reader that names file and field in every error
+# the schema of a room file (bundle/schema.py walks it; docs/rooms.md documents it)
 # ---------------------------------------------------------------------------------------
-class _R:
-    def __init__(self, src: str, scale: float):
-        self.src = src
-        self.scale = scale
+class Colour(Constraint):
+    """A diffuse reflectance: ``[r, g, b]`` in [0, 1), one number (grey) or a named colour."""
 
-    def err(self, fld: str, msg: str) -> RoomSpecError:
-        return RoomSpecError(f"{self.src}: field '{fld}': {msg}")
+    expect = "an RGB list or a named colour"
 
-    def table(self, d: dict, fld: str, key: str, required: bool = False) -> dict:
-        v = d.get(key)
-        if v is None:
-            if required:
-                raise self.err(_j(fld, key), "missing; add a [" + _j(fld, key) + "] table")
-            return {}
-        if not isinstance(v, dict):
-            raise self.err(_j(fld, key), f"expected a table, got {type(v).__name__}")
-        return v
-
-    def bool_(self, d: dict, fld: str, key: str, default: bool) -> bool:
-        v = d.get(key, default)
-        if not isinstance(v, bool):
-            raise self.err(_j(fld, key), f"expected true or false, got {v!r}")
-        return v
-
-    def int_(self, d: dict, fld: str, key: str, default: Any = None, *, lo: int | None = None) -> int:
-        """A whole number (not a bool), at least ``lo``; required when ``default`` is None."""
-        v = d.get(key, default)
-        if not isinstance(v, int) or isinstance(v, bool) or (lo is not None and v < lo):
-            at_least = "" if lo is None else f" >= {lo}"
-            raise self.err(_j(fld, key), f"expected a whole number{at_least}, got {v!r}")
-        return v
-
-    def list_(self, d: dict, fld: str, key: str) -> list:
-        v = d.get(key, [])
-        if not isinstance(v, list):
-            raise self.err(_j(fld, key), f"expected an array (e.g. [[{key}]] tables), "
-                           f"got {type(v).__name__}")
-        return v
-
-    def num(self, d: dict, fld: str, key: str, default: Any = ..., *, lo: float | None = None,
-            hi: float | None = None, length: bool = False, lo_open: bool = False) -> float:
-        if key not in d:
-            if default is ...:
-                raise self.err(_j(fld, key), "missing; give a number")
-            return default
-        v = d[key]
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-            raise self.err(_j(fld, key), f"expected a finite number, got {v!r}")
-        v = float(v) * (self.scale if length else 1.0)
-        if lo is not None and (v <= lo if lo_open else v < lo):
-            raise self.err(_j(fld, key), f"must be {'>' if lo_open else '>='} {lo}, got {d[key]!r}")
-        if hi is not None and v > hi:
-            raise self.err(_j(fld, key), f"must be <= {hi}, got {d[key]!r}")
-        return v
-
-    def vec(self, d: dict, fld: str, key: str, n: int, default: Any = ..., *,
-            length: bool = False, positive: bool = False) -> tuple[float, ...]:
-        if key not in d:
-            if default is ...:
-                raise self.err(_j(fld, key), f"missing; give a list of {n} numbers")
-            return default
-        v = d[key]
-        if not isinstance(v, list) or len(v) != n:
-            raise self.err(_j(fld, key), f"expected a list of {n} numbers, got {v!r}")
-        out = []
-        for x in v:
-            if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
-                raise self.err(_j(fld, key), f"expected finite numbers, got {v!r}")
-            out.append(float(x) * (self.scale if length else 1.0))
-        if positive and min(out) <= 0:
-            raise self.err(_j(fld, key), f"all entries must be > 0, got {v!r}")
-        return tuple(out)
-
-    def str_(self, d: dict, fld: str, key: str, default: Any = ..., choices: tuple = ()) -> str:
-        if key not in d:
-            if default is ...:
-                raise self.err(_j(fld, key), "missing; give a string")
-            return default
-        v = d[key]
-        if not isinstance(v, str) or not v:
-            raise self.err(_j(fld, key), f"expected a non-empty string, got {v!r}")
-        if choices and v not in choices:
-            raise self.err(_j(fld, key), f"unknown value {v!r}; use one of {list(choices)}")
-        return v
-
-    def colour(self, d: dict, fld: str, key: str, default: Any = ...) -> RGB:
-        if key not in d:
-            if default is ...:
-                raise self.err(_j(fld, key), "missing; give an RGB list or a named colour")
-            return default
-        v = d[key]
+    def check(self, r: Reader, fld: str, v: Any) -> RGB:
         if isinstance(v, str):
             if v not in NAMED_COLOURS:
-                raise self.err(_j(fld, key), f"unknown colour name {v!r}; use an RGB list "
-                               f"[r, g, b] or one of {sorted(NAMED_COLOURS)}")
+                raise r.err(fld, f"unknown colour name {v!r}; use an RGB list [r, g, b] or one of "
+                            f"{sorted(NAMED_COLOURS)}" + did_you_mean(v, NAMED_COLOURS))
             return NAMED_COLOURS[v]
-        if isinstance(v, (int, float)) and not isinstance(v, bool):
-            v = [v, v, v]
-        rgb = self.vec({key: v}, fld, key, 3)
+        rgb = Vector(3).check(r, fld, [v, v, v] if is_number(v) else v)
         if min(rgb) < 0 or max(rgb) >= 1:
-            raise self.err(_j(fld, key), f"reflectance must be in [0, 1) per channel (a real "
-                           f"surface absorbs some light), got {list(rgb)}")
+            raise r.err(fld, f"reflectance must be in [0, 1) per channel (a real surface absorbs "
+                        f"some light), got {list(rgb)}")
         return rgb  # type: ignore[return-value]
 
-    def unknown(self, d: dict, fld: str, known: set[str]) -> None:
-        extra = sorted(set(d) - known)
-        if extra:
-            raise self.err(_j(fld, extra[0]), f"unknown key; known keys here: {sorted(known)}")
+
+class Resolution(Constraint):
+    """A view's ``[width, height]`` in pixels (whole numbers > 0)."""
+
+    expect = "[width, height] in pixels"
+
+    def check(self, r: Reader, fld: str, v: Any) -> tuple[int, int]:
+        if not (isinstance(v, list) and len(v) == 2 and all(
+                isinstance(x, int) and not isinstance(x, bool) and x > 0 for x in v)):
+            raise r.err(fld, f"expected [width, height] in pixels, got {v!r}")
+        return (v[0], v[1])
 
 
-def _j(a: str, b: str) -> str:
-    return f"{a}.{b}" if a else b
+def _name_check(v: str) -> str | None:
+    if not re.fullmatch(r"[A-Za-z0-9_.-]+", v) or set(v) == {"."}:
+        return (f"{v!r}: use letters, digits, '-', '_' or '.' only (not only dots: the name "
+                "becomes a folder)")
+    return None
+
+
+def _timezone_check(v: str) -> str | None:
+    try:
+        zoneinfo.ZoneInfo(v)
+    except (zoneinfo.ZoneInfoNotFoundError, ValueError):
+        return f"unknown time zone {v!r}; use an IANA name like 'America/New_York'"
+    return None
+
+
+def _date_check(v: str) -> str | None:
+    try:
+        _dt.date.fromisoformat(v)
+    except ValueError:
+        return f"{v!r} is not a date; write e.g. \"2013-06-01\""
+    return None
+
+
+def _hhmm_check(v: str) -> str | None:
+    if not re.fullmatch(r"([01]\d|2[0-3]):[0-5]\d", v):
+        return f"{v!r}: write the local start time as \"HH:MM\""
+    return None
+
+
+def _view_name_check(v: str) -> str | None:
+    return None if re.fullmatch(r"[A-Za-z0-9_-]+", v) else \
+        f"{v!r}: use letters, digits, '-' or '_' only"
+
+
+def _limit(maximum: float, unit: str, what: str, key: str) -> Limit:
+    return Limit(maximum, unit, what, f"raise the limit in the room file: [limits] {key} = ...")
+
+
+#: Plausibility limits (docs/rooms.md, "Limits"): the largest believable value of each
+#: quantity, so that a unit slip (a room written in millimetres) is refused in the parser,
+#: not by the kernel half an hour into a bake. A room file's ``[limits]`` table raises them.
+LIMITS: dict[str, Limit] = {
+    "room_side_m": _limit(200.0, "m", "a room side", "room_side_m"),
+    "lumens": _limit(1e6, "lm", "one fixture's luminous flux", "lumens"),
+    "power_w": _limit(1e4, "W", "one fixture channel's electrical power", "power_w"),
+    "fixtures": _limit(2000, "", "the number of fixtures", "fixtures"),
+    "sensors": _limit(2000, "", "the number of sensors", "sensors"),
+    "daylight_times": _limit(60000, "", "the number of daylight times", "daylight_times"),
+    "view_pixels": _limit(16384, "px", "a view's width or height", "view_pixels"),
+}
+LIMITS_SCHEMA = Schema(*(Field(k, Number(0, lo_open=True, unit=v.unit or None), None)
+                         for k, v in LIMITS.items()))
+
+TOP_SCHEMA = Schema(
+    Field("name", Text(check_fn=_name_check)),
+    Field("description", Anything(), ""),
+    Field("units", Anything(), "m"),
+    *(Field(k, Anything(), None) for k in (
+        "room", "surfaces", "windows", "furniture", "fixtures", "fixture_grid", "sensors", "site",
+        "daylight", "views", "adjacency", "blend", "sensor_defaults", "limits")))
+ROOM_SCHEMA = Schema(
+    Field("size", Vector(3, length=True, positive=True), limit="room_side_m"))
+SURFACES_SCHEMA = Schema(
+    Field("floor", Colour(), NAMED_COLOURS["carpet-grey"]),
+    Field("ceiling", Colour(), NAMED_COLOURS["ceiling-white"]),
+    Field("walls", Colour(), NAMED_COLOURS["wall-offwhite"]),
+    *(Field("wall" + w, Colour(), None) for w in WALLS))
+WINDOW_SCHEMA = Schema(
+    Field("wall", Text()),  # an axis name or, with [site] north_deg, a compass name (_wall)
+    Field("center", Vector(2, length=True)),
+    Field("size", Vector(2, length=True, positive=True)),
+    Field("transmittance", Number(0, 1), 0.7),
+    Field("screen_transmittance", Number(0, 1), 1.0),
+    Field("screen_openness", Number(0, 1), None),
+    Field("screen_reflectance", Number(0, 1), 0.0),
+    Field("portal", Boolean(), True))
+FURNITURE_SCHEMA = Schema(
+    Field("kind", Text(FURNITURE_KINDS)),
+    Field("center", Vector(2, length=True)),
+    Field("size", Vector(3, length=True, positive=True), None),  # a chair has a default
+    Field("reflectance", Colour(), None),  # default per kind
+    Field("facing_deg", Number(unit="deg"), 0.0),
+    Field("elevation", Number(0, length=True), 0.0),
+    Field("name", Text(), None))
+PRIMARIES_SCHEMA = Schema(
+    Field("peak_nm", Vector(3, unit="nm", positive=True)),
+    Field("fwhm_nm", Vector(3, unit="nm", positive=True), (20.0, 30.0, 25.0)))
+FIXTURE_SCHEMA = Schema(
+    Field("kind", Text(FIXTURE_KINDS)),
+    Field("id", Id(), None),
+    Field("size", Vector(2, length=True, positive=True)),
+    Field("aim", Vector(3, direction=True), (0.0, 0.0, -1.0)),
+    Field("beam_spread_deg", Number(1.0, 180.0, unit="deg"), None),  # default per kind
+    Field("primaries", Object("{peak_nm = [r, g, b], fwhm_nm = [r, g, b]}"), None),
+    Field("power_w", Vector(3, unit="W", nonnegative=True), limit="power_w"),
+    Field("position", Vector(3, length=True)),
+    Field("lumens", Number(0.0, lo_open=True, unit="lm"), limit="lumens"),
+    Field("housing", Colour(), NAMED_COLOURS["diffuser-white"]),
+    Field("depth", Number(0.0, length=True), 0.0))
+SENSOR_SCHEMA = Schema(
+    Field("direction", Vector(3, direction=True), (0.0, 0.0, -1.0)),
+    Field("id", Id(), None),
+    Field("position", Vector(3, length=True)),
+    Field("model", Text(SENSOR_MODELS), "ideal-disc"),
+    Field("fov_deg", Number(1.0, 180.0, unit="deg"), 180.0),
+    Field("disc_radius", Number(0.0, lo_open=True, length=True), 0.15),
+    Field("fixture", Anything(), None))
+#: keys of [sensor_defaults]: any sensor field but its id, place and fixture
+SENSOR_DEFAULT_KEYS = ("model", "disc_radius", "fov_deg")
+GRID_SCHEMA = Schema(
+    Field("nx", Integer(1)),
+    Field("ny", Integer(1)),
+    Field("z", Number(length=True)),
+    Field("extent", Vector(4, length=True), None),  # or origin + pitch
+    Field("origin", Vector(2, length=True), None),
+    Field("pitch", Vector(2, length=True, positive=True), None),
+    Field("order", Text(("x-first", "y-first")), "x-first"),
+    Field("flip_x", Boolean(), False),
+    Field("flip_y", Boolean(), False),
+    Field("id_format", Text(), "F{n:02d}"),
+    Field("start", Integer(), None),  # default: after the fixtures before the grid
+    Field("sensor", Object("(offset, id_format, model, ...)"), None))
+#: the fixture keys a grid passes on to each of its fixtures
+GRID_FIXTURE_KEYS = tuple(k for k in FIXTURE_SCHEMA.keys if k not in ("id", "position"))
+SITE_SCHEMA = Schema(
+    Field("timezone", Text(check_fn=_timezone_check)),
+    Field("latitude", Number(-90, 90, unit="deg")),
+    Field("longitude", Number(-180, 180, unit="deg")),
+    Field("north_deg", Number(unit="deg"), 0.0),
+    Field("altitude_m", Number(-500, 9000, unit="m"), 0.0))
+DAYLIGHT_SCHEMA = Schema(
+    Field("date", Text(check_fn=_date_check)),
+    Field("start", Text(check_fn=_hhmm_check), "00:00"),
+    Field("ground", Boolean(hint=" (leave it out for the default: a ground for built rooms with "
+                                 "windows, none for a .blend)"), None),
+    Field("count", Integer(1, hint=" (a schedule needs at least one time; a room without "
+                                   "daylight has no [daylight] table)"), 144, limit="daylight_times"),
+    Field("step_minutes", Number(0, 527040, lo_open=True, unit="min"), 10.0),
+    Field("air_density", Number(0, 10), 1.0),
+    Field("dust_density", Number(0, 10), 1.0),
+    Field("ozone_density", Number(0, 10), 1.0),
+    Field("beam_efficacy_lm_per_w", Number(0, 683, lo_open=True, unit="lm/W"), None),
+    Field("precipitable_water_cm", Number(0, 10.0, lo_open=True, unit="cm"), 1.0),
+    Field("ground_reflectance", Number(0, 0.99), 0.2))
+VIEW_SCHEMA = Schema(
+    Field("name", Text(check_fn=_view_name_check)),
+    Field("resolution", Resolution(), (960, 540), limit="view_pixels"),
+    Field("location", Vector(3, length=True)),
+    Field("look_at", Vector(3, length=True)),
+    Field("lens_mm", Number(1.0, 5000.0, unit="mm"), 18.0))
+
+#: compass bearings of the four compass wall names (degrees clockwise from north)
+COMPASS = {"north": 0.0, "east": 90.0, "south": 180.0, "west": 270.0}
+
+
+def compass_wall(name: str, north_deg: float) -> str | None:
+    """The axis name of the wall that faces compass direction ``name`` (its outward normal
+    within 45 degrees of it) when the room's +y axis has bearing ``north_deg``; ``None``
+    when the direction falls on a corner (two walls equally near)."""
+    bearings = {"+y": 0.0, "+x": 90.0, "-y": 180.0, "-x": 270.0}
+    off = {w: abs((north_deg + b - COMPASS[name] + 180.0) % 360.0 - 180.0) for w, b in bearings.items()}
+    best = min(off, key=off.__getitem__)
+    return best if off[best] < 45.0 - 1e-9 else None
+
+
+def _wall(r: Reader, fld: str, v: str, site: "Site | None", has_north: bool) -> str:
+    """A wall name: an axis name, or a compass name when the room's orientation is given."""
+    if v in WALLS:
+        return v
+    if v not in COMPASS:
+        raise r.err(fld, f"unknown value {v!r}; use one of {list(WALLS)} (the wall's outward "
+                    "axis) or, with [site] north_deg, one of " f"{list(COMPASS)}"
+                    + did_you_mean(v, WALLS + tuple(COMPASS)))
+    if site is None or not has_north:
+        raise r.err(fld, f"{v!r}: a compass name needs the room's orientation: give [site] "
+                    "north_deg (the compass bearing of the room's +y axis), or name the wall by "
+                    f"its outward axis, one of {list(WALLS)}")
+    w = compass_wall(v, site.north_deg)
+    if w is None:
+        raise r.err(fld, f"{v!r}: with north_deg = {site.north_deg:g} the {v} falls on a corner of "
+                    f"the room; name the wall by its outward axis, one of {list(WALLS)}")
+    return w
 
 
 # ---------------------------------------------------------------------------------------
@@ -408,7 +504,7 @@ def load_room(room: str | Path) -> RoomSpec:
     """Load a built-in room by name, or a spec file (``.toml``), and validate it.
 
     A ``.blend`` path gives a minimal spec with ``blend`` set: its fixtures and sensors are
-    read from the file by the farm (``farm/blendscan.py``).
+    read from the file by the farm's scan task (``farm/build.py``, ``scan_user_blend``).
     """
     p = resolve_room(room)
     if p.suffix == ".blend":
@@ -423,359 +519,244 @@ def load_room(room: str | Path) -> RoomSpec:
         raise RoomSpecError(f"{p}: not valid TOML: {e}") from None
     except UnicodeDecodeError as e:
         raise RoomSpecError(f"{p}: not UTF-8 text (byte {e.start}); save it as UTF-8 TOML") from None
+    except OSError as e:
+        raise RoomSpecError(f"{p}: cannot be read ({e.strerror}); check the path and its "
+                            "permissions") from None
     return parse_room(data, source=str(p))
 
 
 def parse_room(data: dict[str, Any], source: str = "<memory>") -> RoomSpec:
-    """Validate a room spec given as a dict (the parsed TOML). See ``docs/rooms.md``."""
+    """Validate a room spec given as a dict (the parsed TOML). See ``docs/rooms.md``.
+
+    Each table is read against its schema above (types, ranges, units, limits, unknown
+    keys); what follows each read are the checks that relate fields to one another.
+    """
     units = data.get("units", "m")
     if units not in ("m", "ft"):
         raise RoomSpecError(f"{source}: field 'units': expected \"m\" or \"ft\", got {units!r}")
-    r = _R(source, FT if units == "ft" else 1.0)
-    top_known = {"name", "description", "units", "room", "surfaces", "windows", "furniture",
-                 "fixtures", "fixture_grid", "sensors", "site", "daylight", "views",
-                 "adjacency", "blend", "sensor_defaults"}
-    r.unknown(data, "", top_known)
-    name = r.str_(data, "", "name")
-    if not re.fullmatch(r"[A-Za-z0-9_.-]+", name) or set(name) == {"."}:
-        raise r.err("name", f"{name!r}: use letters, digits, '-', '_' or '.' only (not only dots: "
-                    "the name becomes a folder)")
-    description = data.get("description", "")
+    r = Reader(source, RoomSpecError, length_scale=FT if units == "ft" else 1.0)
+    top = r.read(data, "", TOP_SCHEMA)
+    lim = r.read(r.table(data, "", "limits"), "limits", LIMITS_SCHEMA)
+    r.limits = {k: v if lim[k] is None else replace(v, maximum=lim[k]) for k, v in LIMITS.items()}
+    if units == "m":  # a room side over the limit in metres is most often millimetres
+        r.limits["room_side_m"] = replace(r.limits["room_side_m"], what=(
+            "a room side (units = \"m\"; a room in millimetres: divide by 1000)"))
 
-    blend = data.get("blend")
+    blend = top["blend"]
     if blend is not None:
         bp = (Path(source).parent / str(blend)).resolve()
         if not bp.exists():
             raise r.err("blend", f"{bp}: no such .blend file; give a path relative to the spec")
         blend = str(bp)
-
     room_t = r.table(data, "", "room", required=blend is None)
-    r.unknown(room_t, "room", {"size"})
-    size = r.vec(room_t, "room", "size", 3, length=True, positive=True) \
-        if (blend is None or room_t) else (0.0, 0.0, 0.0)
-    W, L, H = size
+    size = r.read(room_t, "room", ROOM_SCHEMA)["size"] if (blend is None or room_t) \
+        else (0.0, 0.0, 0.0)
 
-    # surfaces -------------------------------------------------------------------------
-    st = r.table(data, "", "surfaces")
-    r.unknown(st, "surfaces", {"floor", "ceiling", "walls", "wall-x", "wall+x", "wall-y", "wall+y"})
-    walls = r.colour(st, "surfaces", "walls", NAMED_COLOURS["wall-offwhite"])
-    surfaces = {
-        "floor": r.colour(st, "surfaces", "floor", NAMED_COLOURS["carpet-grey"]),
-        "ceiling": r.colour(st, "surfaces", "ceiling", NAMED_COLOURS["ceiling-white"]),
-    }
-    for w in WALLS:
-        surfaces["wall" + w] = r.colour(st, "surfaces", "wall" + w, walls)
-
-    # windows --------------------------------------------------------------------------
-    windows = []
-    for i, wt in enumerate(r.list_(data, "", "windows")):
-        f = f"windows[{i}]"
-        if not isinstance(wt, dict):
-            raise r.err(f, "expected a table with wall, center, size")
-        r.unknown(wt, f, {"wall", "center", "size", "transmittance", "screen_transmittance",
-                          "screen_openness", "screen_reflectance", "portal"})
-        wall = r.str_(wt, f, "wall", choices=WALLS)
-        c = r.vec(wt, f, "center", 2, length=True)
-        s = r.vec(wt, f, "size", 2, length=True, positive=True)
-        tr = r.num(wt, f, "transmittance", 0.7, lo=0.0, hi=1.0)
-        screen = r.num(wt, f, "screen_transmittance", 1.0, lo=0.0, hi=1.0)
-        openness = r.num(wt, f, "screen_openness", None, lo=0.0, hi=1.0)
-        if openness is not None and openness > screen + 1e-12:
-            raise r.err(f + ".screen_openness",
-                        f"the straight-through part ({openness:g}) cannot exceed the screen's "
-                        f"whole visible transmittance screen_transmittance = {screen:g}; give "
-                        f"screen_openness <= screen_transmittance (or leave it out: a "
-                        f"non-diffusing screen)")
-        refl = r.num(wt, f, "screen_reflectance", 0.0, lo=0.0, hi=1.0)
-        if refl + screen > 1.0 + 1e-12:
-            raise r.err(f + ".screen_reflectance",
-                        f"reflectance {refl:g} plus transmittance {screen:g} exceeds 1 (a screen "
-                        f"cannot return more light than reaches it); lower one of them"
-                        + (" (a window without a screen, screen_transmittance = 1, reflects "
-                           "nothing: leave screen_reflectance out)" if screen == 1.0 else ""))
-        portal = r.bool_(wt, f, "portal", True)
-        span = L if wall in ("-x", "+x") else W
-        if c[0] - s[0] / 2 < -1e-9 or c[0] + s[0] / 2 > span + 1e-9 \
-                or c[1] - s[1] / 2 < -1e-9 or c[1] + s[1] / 2 > H + 1e-9:
-            raise r.err(f, f"window (center {list(c)}, size {list(s)} m) does not fit in wall "
-                        f"{wall} ({span:.3f} m wide, {H:.3f} m high); move or shrink it")
-        windows.append(Window(wall, c, s, tr, portal, screen, openness, refl))  # type: ignore[arg-type]
+    site, has_north = None, False
+    st = r.table(data, "", "site")
+    if st:
+        site = Site(**r.read(st, "site", SITE_SCHEMA))
+        has_north = "north_deg" in st
+    surfaces = _surfaces(r, r.table(data, "", "surfaces"), site, has_north)
+    windows = [_window(r, wt, f"windows[{i}]", size, site, has_north)
+               for i, wt in enumerate(r.tables(data, "", "windows", hint=" with wall, center, size"))]
     _check_window_overlap(r, windows)
+    furniture = [_furniture(r, ft, f"furniture[{i}]", i, size, blend is None)
+                 for i, ft in enumerate(r.tables(data, "", "furniture"))]
 
-    # furniture ------------------------------------------------------------------------
-    furniture = []
-    default_refl = {"box": NAMED_COLOURS["mid-grey"], "table": NAMED_COLOURS["wood-oak"],
-                    "chair": NAMED_COLOURS["fabric-charcoal"]}
-    for i, ft in enumerate(r.list_(data, "", "furniture")):
-        f = f"furniture[{i}]"
-        if not isinstance(ft, dict):
-            raise r.err(f, "expected a table")
-        r.unknown(ft, f, {"kind", "name", "center", "size", "reflectance", "facing_deg", "elevation"})
-        kind = r.str_(ft, f, "kind", choices=FURNITURE_KINDS)
-        c = r.vec(ft, f, "center", 2, length=True)
-        default_size = {"chair": (0.5 / r.scale, 0.5 / r.scale, 0.85 / r.scale)}.get(kind, ...)
-        if "size" not in ft and default_size is ...:
+    fixtures, sensors, adjacency = _lights(r, data, size, blend is None)
+    if "adjacency" in data:
+        adj_v = data["adjacency"]
+        if adj_v == "auto":
+            adjacency = auto_adjacency(fixtures)
+        elif not isinstance(adj_v, list):
+            raise r.err("adjacency", "expected \"auto\" or a list of [id, id] pairs")
+        else:
+            adjacency = check_pairs(r, "adjacency", adj_v, set(f.id for f in fixtures))
+    elif not adjacency and fixtures:
+        adjacency = auto_adjacency(fixtures)
+    first: dict[frozenset, tuple[str, str]] = {}
+    for pair in adjacency:  # each neighbour pair once, in the order first given
+        first.setdefault(frozenset(pair), pair)
+    adjacency = list(first.values())
+
+    daylight = None
+    dt_ = r.table(data, "", "daylight")
+    if dt_:
+        if site is None:
+            raise r.err("daylight", "a daylight schedule needs a [site] (latitude, longitude, "
+                        "timezone)")
+        daylight = Daylight(**r.read(dt_, "daylight", DAYLIGHT_SCHEMA))
+        if (daylight.count - 1) * daylight.step_minutes > 100 * 366 * 1440:
+            raise r.err("daylight.count", f"{daylight.count} times {daylight.step_minutes:g} "
+                        "minutes apart span more than a century; shorten the schedule")
+
+    views = [View(**r.read(vt, f"views[{i}]", VIEW_SCHEMA))
+             for i, vt in enumerate(r.tables(data, "", "views"))]
+    for i, v in enumerate(views):
+        if math.dist(v.location, v.look_at) == 0:
+            raise r.err(f"views[{i}].look_at", "must differ from location")
+    vn = [v.name for v in views]
+    if len(set(vn)) != len(vn):
+        raise r.err("views", f"duplicate view names {vn}")
+
+    return RoomSpec(name=top["name"], description=str(top["description"]), size=size,  # type: ignore[arg-type]
+                    surfaces=surfaces, fixtures=tuple(fixtures), sensors=tuple(sensors),
+                    adjacency=tuple(adjacency), windows=tuple(windows), furniture=tuple(furniture),
+                    site=site, daylight=daylight, views=tuple(views), blend=blend, source=source)
+
+
+def _surfaces(r: Reader, st: dict, site: Site | None, has_north: bool) -> dict[str, RGB]:
+    """floor, ceiling and each wall (``walls`` is the default of every wall; a wall may be
+    named by compass, ``wall-south``, when the room's orientation is given)."""
+    st = dict(st)
+    for key in [k for k in st if k.startswith("wall-") and k[5:] in COMPASS]:
+        axis = "wall" + _wall(r, f"surfaces.{key}", key[5:], site, has_north)
+        if axis in st:
+            raise r.err(f"surfaces.{key}", f"names the same wall as {axis}; give one of them")
+        st[axis] = st.pop(key)
+    s = r.read(st, "surfaces", SURFACES_SCHEMA)
+    out = {"floor": s["floor"], "ceiling": s["ceiling"]}
+    for w in WALLS:
+        out["wall" + w] = s["wall" + w] or s["walls"]
+    return out
+
+
+def _window(r: Reader, wt: dict, f: str, size: Vec3, site: Site | None, has_north: bool) -> Window:
+    w = r.read(wt, f, WINDOW_SCHEMA)
+    wall = _wall(r, f + ".wall", w["wall"], site, has_north)
+    c, s, screen, openness, refl = (w[k] for k in ("center", "size", "screen_transmittance",
+                                                   "screen_openness", "screen_reflectance"))
+    if openness is not None and openness > screen + 1e-12:
+        raise r.err(f + ".screen_openness",
+                    f"the straight-through part ({openness:g}) cannot exceed the screen's whole "
+                    f"visible transmittance screen_transmittance = {screen:g}; give "
+                    f"screen_openness <= screen_transmittance (or leave it out: a non-diffusing "
+                    f"screen)")
+    if refl + screen > 1.0 + 1e-12:
+        raise r.err(f + ".screen_reflectance",
+                    f"reflectance {refl:g} plus transmittance {screen:g} exceeds 1 (a screen "
+                    f"cannot return more light than reaches it); lower one of them"
+                    + (" (a window without a screen, screen_transmittance = 1, reflects "
+                       "nothing: leave screen_reflectance out)" if screen == 1.0 else ""))
+    W, L, H = size
+    span = L if wall in ("-x", "+x") else W
+    if c[0] - s[0] / 2 < -1e-9 or c[0] + s[0] / 2 > span + 1e-9 \
+            or c[1] - s[1] / 2 < -1e-9 or c[1] + s[1] / 2 > H + 1e-9:
+        raise r.err(f, f"window (center {list(c)}, size {list(s)} m) does not fit in wall "
+                    f"{wall} ({span:.3f} m wide, {H:.3f} m high); move or shrink it")
+    return Window(wall, c, s, w["transmittance"], w["portal"], screen, openness, refl)  # type: ignore[arg-type]
+
+
+_DEFAULT_FURNITURE_REFL = {"box": NAMED_COLOURS["mid-grey"], "table": NAMED_COLOURS["wood-oak"],
+                           "chair": NAMED_COLOURS["fabric-charcoal"]}
+_DEFAULT_FURNITURE_SIZE = {"chair": (0.5, 0.5, 0.85)}  # metres
+
+
+def _furniture(r: Reader, ft: dict, f: str, i: int, size: Vec3, built: bool) -> Furniture:
+    d = r.read(ft, f, FURNITURE_SCHEMA)
+    kind, c, s, fac, elev = d["kind"], d["center"], d["size"], d["facing_deg"], d["elevation"]
+    if s is None:
+        if kind not in _DEFAULT_FURNITURE_SIZE:
             raise r.err(f + ".size", "missing; give [width, depth, height]")
-        s = r.vec(ft, f, "size", 3, length=True, positive=True) if "size" in ft else \
-            tuple(x * r.scale for x in default_size)  # type: ignore[union-attr]
-        refl = r.colour(ft, f, "reflectance", default_refl[kind])
-        fac = r.num(ft, f, "facing_deg", 0.0)
-        elev = r.num(ft, f, "elevation", 0.0, length=True, lo=0.0)
-        nm = r.str_(ft, f, "name", f"{kind}{i + 1:02d}")
-        if blend is None and not _inside_xy(c, s, fac, W, L):
-            raise r.err(f, f"{kind} at {list(c)} (size {list(s)}) sticks out of the "
-                        f"{W:.2f} x {L:.2f} m floor; move it inside")
-        if blend is None and elev + s[2] > H:
-            raise r.err(f + ".size", f"{kind} is taller ({elev + s[2]:.2f} m) than the room ({H:.2f} m)")
-        furniture.append(Furniture(nm, kind, c, s, refl, fac, elev))  # type: ignore[arg-type]
+        s = _DEFAULT_FURNITURE_SIZE[kind]
+    W, L, H = size
+    if built and not _inside_xy(c, s, fac, W, L):
+        raise r.err(f, f"{kind} at {list(c)} (size {list(s)}) sticks out of the "
+                    f"{W:.2f} x {L:.2f} m floor; move it inside")
+    if built and elev + s[2] > H:
+        raise r.err(f + ".size", f"{kind} is taller ({elev + s[2]:.2f} m) than the room ({H:.2f} m)")
+    return Furniture(d["name"] or f"{kind}{i + 1:02d}", kind, c, s,  # type: ignore[arg-type]
+                     d["reflectance"] or _DEFAULT_FURNITURE_REFL[kind], fac, elev)
 
-    # fixtures -------------------------------------------------------------------------
+
+def _lights(r: Reader, data: dict, size: Vec3, built: bool
+            ) -> tuple[list[FixtureSpec], list[SensorSpec], list[tuple[str, str]]]:
+    """Fixtures, sensors and grid adjacency from [[fixtures]], [[fixture_grid]], [[sensors]]."""
     fixtures: list[FixtureSpec] = []
     sensors: list[SensorSpec] = []
     adjacency: list[tuple[str, str]] = []
     sdef = r.table(data, "", "sensor_defaults")
-    r.unknown(sdef, "sensor_defaults", {"model", "disc_radius", "fov_deg"})
-
-    for i, ft in enumerate(r.list_(data, "", "fixtures")):
-        fixtures.append(_fixture(r, ft, f"fixtures[{i}]", default_id=f"F{len(fixtures) + 1:02d}"))
-    for gi, gt in enumerate(r.list_(data, "", "fixture_grid")):
+    r.unknown(sdef, "sensor_defaults", SENSOR_DEFAULT_KEYS)
+    for i, ft in enumerate(r.tables(data, "", "fixtures")):
+        fixtures.append(_fixture(r, ft, f"fixtures[{i}]", f"F{len(fixtures) + 1:02d}"))
+    for gi, gt in enumerate(r.tables(data, "", "fixture_grid")):
         fx, sx, adj = _fixture_grid(r, gt, f"fixture_grid[{gi}]", len(fixtures), sdef)
         fixtures += fx
         sensors += sx
         adjacency += adj
-
-    for i, stt in enumerate(r.list_(data, "", "sensors")):
-        sensors.append(_sensor(r, stt, f"sensors[{i}]", f"S{len(sensors) + 1:02d}", sdef))
-
-    fids = [f.id for f in fixtures]
-    sids = [s.id for s in sensors]
-    for nm, ids in (("fixtures", fids), ("sensors", sids)):
-        dup = sorted({x for x in ids if ids.count(x) > 1})
-        if dup:
-            raise r.err(nm, f"duplicate ids {dup}; every id must be unique")
-    if blend is None:
+    for i, st in enumerate(r.tables(data, "", "sensors")):
+        sensors.append(_sensor(r, {**sdef, **st}, f"sensors[{i}]", f"S{len(sensors) + 1:02d}"))
+    r.check_limit("fixtures", "fixtures", len(fixtures))
+    r.check_limit("sensors", "sensors", len(sensors))
+    unique_ids(r, "fixtures", [f.id for f in fixtures])
+    unique_ids(r, "sensors", [s.id for s in sensors])
+    if built:
         if not fixtures:
             raise r.err("fixtures", "a room needs at least one fixture ([[fixtures]] or "
                         "[[fixture_grid]])")
         if not sensors:
             raise r.err("sensors", "a room needs at least one sensor ([[sensors]] or a "
                         "[fixture_grid.sensor] table)")
-        for i, fx in enumerate(fixtures):
-            if not _inside_box(fx.position, size, tol=1e-6):
-                raise r.err(f"fixtures[{fx.id}].position", f"{list(fx.position)} is outside the "
-                            f"room box {list(size)} (m)")
-        for s in sensors:
-            if not _inside_box(s.position, size, tol=1e-6):
-                raise r.err(f"sensors[{s.id}].position", f"{list(s.position)} is outside the "
-                            f"room box {list(size)} (m)")
-    fset = set(fids)
+        for what, items in (("fixtures", fixtures), ("sensors", sensors)):
+            for x in items:
+                if not _inside_box(x.position, size, tol=1e-6):
+                    raise r.err(f"{what}[{x.id}].position", f"{list(x.position)} is outside the "
+                                f"room box {list(size)} (m)")
+    fset = {f.id for f in fixtures}
     for s in sensors:
         if s.fixture is not None and s.fixture not in fset:
-            raise r.err(f"sensors[{s.id}].fixture", f"unknown fixture id {s.fixture!r}")
-
-    # adjacency: grid neighbours + explicit pairs, or auto for free fixtures ---------------
-    if "adjacency" in data:
-        adj_v = data["adjacency"]
-        if adj_v == "auto":
-            adjacency = auto_adjacency(fixtures)
-        else:
-            if not isinstance(adj_v, list):
-                raise r.err("adjacency", "expected \"auto\" or a list of [id, id] pairs")
-            adjacency = []
-            for i, pair in enumerate(adj_v):
-                if not (isinstance(pair, list) and len(pair) == 2):
-                    raise r.err(f"adjacency[{i}]", f"expected [id, id], got {pair!r}")
-                a, b = str(pair[0]), str(pair[1])
-                for x in (a, b):
-                    if x not in fset:
-                        raise r.err(f"adjacency[{i}]", f"unknown fixture id {x!r}")
-                if a == b:
-                    raise r.err(f"adjacency[{i}]", f"a fixture cannot neighbour itself ({a!r})")
-                adjacency.append((a, b))
-    elif not adjacency and fixtures:
-        adjacency = auto_adjacency(fixtures)
-    seen: set[frozenset] = set()
-    uniq = []
-    for a, b in adjacency:
-        k = frozenset((a, b))
-        if k not in seen:
-            seen.add(k)
-            uniq.append((a, b))
-    adjacency = uniq
-
-    # site and daylight ----------------------------------------------------------------
-    site = None
-    stt = r.table(data, "", "site")
-    if stt:
-        r.unknown(stt, "site", {"latitude", "longitude", "timezone", "north_deg", "altitude_m"})
-        tz = r.str_(stt, "site", "timezone")
-        try:
-            zoneinfo.ZoneInfo(tz)
-        except (zoneinfo.ZoneInfoNotFoundError, ValueError):
-            raise r.err("site.timezone", f"unknown time zone {tz!r}; use an IANA name like "
-                        "'America/New_York'") from None
-        site = Site(latitude=r.num(stt, "site", "latitude", lo=-90, hi=90),
-                    longitude=r.num(stt, "site", "longitude", lo=-180, hi=180),
-                    timezone=tz, north_deg=r.num(stt, "site", "north_deg", 0.0),
-                    altitude_m=r.num(stt, "site", "altitude_m", 0.0))
-    daylight = None
-    dt_ = r.table(data, "", "daylight")
-    if dt_:
-        r.unknown(dt_, "daylight", {"date", "start", "step_minutes", "count", "air_density",
-                                    "dust_density", "ozone_density", "beam_efficacy_lm_per_w",
-                                    "precipitable_water_cm", "ground_reflectance", "ground"})
-        if site is None:
-            raise r.err("daylight", "a daylight schedule needs a [site] (latitude, longitude, "
-                        "timezone)")
-        date = r.str_(dt_, "daylight", "date")
-        try:
-            _dt.date.fromisoformat(date)
-        except ValueError:
-            raise r.err("daylight.date", f"{date!r} is not a date; write e.g. \"2013-06-01\"") from None
-        start = r.str_(dt_, "daylight", "start", "00:00")
-        if not re.fullmatch(r"([01]\d|2[0-3]):[0-5]\d", start):
-            raise r.err("daylight.start", f"{start!r}: write the local start time as \"HH:MM\"")
-        ground = dt_.get("ground")
-        if ground is not None and not isinstance(ground, bool):
-            raise r.err("daylight.ground", f"expected true or false, got {ground!r} (leave it out "
-                        "for the default: a ground for built rooms with windows, none for a .blend)")
-        cnt = r.int_(dt_, "daylight", "count", 144, lo=0)
-        daylight = Daylight(date=date, start=start,
-                            step_minutes=r.num(dt_, "daylight", "step_minutes", 10.0, lo=0, lo_open=True),
-                            count=cnt,
-                            air_density=r.num(dt_, "daylight", "air_density", 1.0, lo=0),
-                            dust_density=r.num(dt_, "daylight", "dust_density", 1.0, lo=0),
-                            ozone_density=r.num(dt_, "daylight", "ozone_density", 1.0, lo=0),
-                            beam_efficacy_lm_per_w=r.num(dt_, "daylight", "beam_efficacy_lm_per_w",
-                                                         None, lo=0, lo_open=True),
-                            precipitable_water_cm=r.num(dt_, "daylight", "precipitable_water_cm",
-                                                        1.0, lo=0, lo_open=True, hi=10.0),
-                            ground_reflectance=r.num(dt_, "daylight", "ground_reflectance", 0.2,
-                                                     lo=0, hi=0.99),
-                            ground=ground)
-
-    # views ----------------------------------------------------------------------------
-    views = []
-    for i, vt in enumerate(r.list_(data, "", "views")):
-        f = f"views[{i}]"
-        if not isinstance(vt, dict):
-            raise r.err(f, "expected a table")
-        r.unknown(vt, f, {"name", "location", "look_at", "lens_mm", "resolution"})
-        nm = r.str_(vt, f, "name")
-        if not re.fullmatch(r"[A-Za-z0-9_-]+", nm):
-            raise r.err(f + ".name", f"{nm!r}: use letters, digits, '-' or '_' only")
-        res = vt.get("resolution", [960, 540])
-        if not (isinstance(res, list) and len(res) == 2 and all(isinstance(x, int) and not isinstance(x, bool) and x > 0 for x in res)):
-            raise r.err(f + ".resolution", f"expected [width, height] in pixels, got {res!r}")
-        loc = r.vec(vt, f, "location", 3, length=True)
-        look = r.vec(vt, f, "look_at", 3, length=True)
-        if math.dist(loc, look) == 0:
-            raise r.err(f + ".look_at", "must differ from location")
-        views.append(View(nm, loc, look, r.num(vt, f, "lens_mm", 18.0, lo=1.0), (res[0], res[1])))  # type: ignore[arg-type]
-    vn = [v.name for v in views]
-    if len(set(vn)) != len(vn):
-        raise r.err("views", f"duplicate view names {vn}")
-
-    return RoomSpec(name=name, description=str(description), size=size, surfaces=surfaces,  # type: ignore[arg-type]
-                    fixtures=tuple(fixtures), sensors=tuple(sensors), adjacency=tuple(adjacency),
-                    windows=tuple(windows), furniture=tuple(furniture), site=site,
-                    daylight=daylight, views=tuple(views), blend=blend, source=source)
+            raise r.err(f"sensors[{s.id}].fixture", f"unknown fixture id {s.fixture!r}"
+                        + did_you_mean(s.fixture, fset))
+    return fixtures, sensors, adjacency
 
 
-def _check_id(r: _R, f: str, v: Any) -> str:
-    """A fixture or sensor id: a non-empty name without path separators (ids name files)."""
-    s = str(v)
-    if not s.strip() or "/" in s or "\\" in s:
-        raise r.err(f + ".id", f"{s!r}: give a non-empty name without '/' or '\\', e.g. 'F01'")
-    return s
-
-
-def _fixture(r: _R, ft: Any, f: str, default_id: str, base: dict | None = None) -> FixtureSpec:
-    if not isinstance(ft, dict):
-        raise r.err(f, "expected a table")
-    d = dict(base or {})
-    d.update(ft)
-    r.unknown(d, f, {"id", "kind", "position", "size", "aim", "beam_spread_deg", "lumens",
-                     "power_w", "primaries", "housing", "depth"})
-    kind = r.str_(d, f, "kind", choices=FIXTURE_KINDS)
-    fid = _check_id(r, f, d.get("id", default_id))
-    size = r.vec(d, f, "size", 2, length=True, positive=True)
+def _fixture(r: Reader, ft: dict, f: str, default_id: str) -> FixtureSpec:
+    d = r.read(ft, f, FIXTURE_SCHEMA)
+    kind, size = d["kind"], d["size"]
     if kind == "can" and abs(size[0] - size[1]) > 1e-9:
         raise r.err(f + ".size", f"a can's circular diffuser has one diameter: give [d, d], got {list(size)}")
-    aim = r.vec(d, f, "aim", 3, (0.0, 0.0, -1.0))
-    if math.hypot(*aim) == 0:
-        raise r.err(f + ".aim", "must be a non-zero direction")
-    n = math.hypot(*aim)
-    aim = tuple(a / n for a in aim)
-    spread = r.num(d, f, "beam_spread_deg", DEFAULT_SPREAD[kind], lo=1.0, hi=180.0)
-    prim = d.get("primaries")
+    prim = d["primaries"]
     if prim is not None:
-        if not isinstance(prim, dict) or set(prim) - {"peak_nm", "fwhm_nm"} or "peak_nm" not in prim:
-            raise r.err(f + ".primaries", "expected {peak_nm = [r, g, b], fwhm_nm = [r, g, b]}")
-        pk = r.vec(prim, f + ".primaries", "peak_nm", 3, positive=True)
-        fw = r.vec(prim, f + ".primaries", "fwhm_nm", 3, (20.0, 30.0, 25.0), positive=True)
-        prim = {"peak_nm": list(pk), "fwhm_nm": list(fw)}
-    pw = r.vec(d, f, "power_w", 3)
-    if min(pw) < 0:
-        raise r.err(f + ".power_w", f"electrical watts must be >= 0, got {list(pw)}")
+        p = r.read(prim, f + ".primaries", PRIMARIES_SCHEMA)
+        prim = {"peak_nm": list(p["peak_nm"]), "fwhm_nm": list(p["fwhm_nm"])}
+    spread = d["beam_spread_deg"]
     return FixtureSpec(
-        id=fid, kind=kind, position=r.vec(d, f, "position", 3, length=True), size=size,  # type: ignore[arg-type]
-        lumens=r.num(d, f, "lumens", lo=0.0, lo_open=True), power_w=pw, aim=aim,  # type: ignore[arg-type]
-        beam_spread_deg=spread, primaries=prim,
-        housing=r.colour(d, f, "housing", NAMED_COLOURS["diffuser-white"]),
-        depth=r.num(d, f, "depth", 0.0, length=True, lo=0.0))
+        id=d["id"] or default_id, kind=kind, position=d["position"], size=size,
+        lumens=d["lumens"], power_w=d["power_w"], aim=d["aim"],
+        beam_spread_deg=DEFAULT_SPREAD[kind] if spread is None else spread, primaries=prim,
+        housing=d["housing"], depth=d["depth"])
 
 
-def _sensor(r: _R, st: Any, f: str, default_id: str, sdef: dict, base: dict | None = None) -> SensorSpec:
-    if not isinstance(st, dict):
-        raise r.err(f, "expected a table")
-    d = dict(sdef)
-    d.update(base or {})
-    d.update(st)
-    r.unknown(d, f, {"id", "position", "direction", "model", "fov_deg", "disc_radius", "fixture"})
-    direc = r.vec(d, f, "direction", 3, (0.0, 0.0, -1.0))
-    if math.hypot(*direc) == 0:
-        raise r.err(f + ".direction", "must be a non-zero direction")
-    n = math.hypot(*direc)
-    fx = d.get("fixture")
-    return SensorSpec(id=_check_id(r, f, d.get("id", default_id)), position=r.vec(d, f, "position", 3, length=True),  # type: ignore[arg-type]
-                      direction=tuple(x / n for x in direc),  # type: ignore[arg-type]
-                      model=r.str_(d, f, "model", "ideal-disc", choices=SENSOR_MODELS),
-                      fov_deg=r.num(d, f, "fov_deg", 180.0, lo=1.0, hi=180.0),
-                      disc_radius=r.num(d, f, "disc_radius", 0.15, length=True, lo=0.0, lo_open=True),
-                      fixture=None if fx is None else str(fx))
+def _sensor(r: Reader, st: dict, f: str, default_id: str) -> SensorSpec:
+    d = r.read(st, f, SENSOR_SCHEMA)
+    fx = d.pop("fixture")
+    return SensorSpec(**{**d, "id": d["id"] or default_id}, fixture=None if fx is None else str(fx))
 
 
-def _fixture_grid(r: _R, gt: Any, f: str, n0: int, sdef: dict):
+def _fixture_grid(r: Reader, gt: dict, f: str, n0: int, sdef: dict):
     """``[[fixture_grid]]``: ``nx x ny`` fixtures evenly over ``extent`` (or at ``pitch``)."""
-    if not isinstance(gt, dict):
-        raise r.err(f, "expected a table")
-    known = {"nx", "ny", "origin", "pitch", "extent", "z", "id_format", "start", "order",
-             "sensor", "kind", "size", "aim", "beam_spread_deg", "lumens", "power_w",
-             "primaries", "housing", "depth", "flip_x", "flip_y"}
-    r.unknown(gt, f, known)
-    nx, ny = r.int_(gt, f, "nx", lo=1), r.int_(gt, f, "ny", lo=1)
-    z = r.num(gt, f, "z", length=True)
-    if "extent" in gt:
+    g = r.read(gt, f, GRID_SCHEMA, also=GRID_FIXTURE_KEYS)
+    nx, ny, z = g["nx"], g["ny"], g["z"]
+    r.check_limit(f + ".nx", "fixtures", nx * ny, f"nx x ny = {nx * ny}")
+    if g["extent"] is not None:
         # [x0, y0, x1, y1]: fixture centres are at cell centres of this rectangle
-        x0, y0, x1, y1 = r.vec(gt, f, "extent", 4, length=True)
+        x0, y0, x1, y1 = g["extent"]
         if x1 <= x0 or y1 <= y0:
             raise r.err(f + ".extent", "expected [x0, y0, x1, y1] with x1 > x0 and y1 > y0")
         px, py = (x1 - x0) / nx, (y1 - y0) / ny
         ox, oy = x0 + px / 2, y0 + py / 2
     else:
-        ox, oy = r.vec(gt, f, "origin", 2, length=True)
-        px, py = r.vec(gt, f, "pitch", 2, length=True, positive=True)
-    order = r.str_(gt, f, "order", "x-first", choices=("x-first", "y-first"))
-    flip_x, flip_y = r.bool_(gt, f, "flip_x", False), r.bool_(gt, f, "flip_y", False)
-    fmt = r.str_(gt, f, "id_format", "F{n:02d}")
-    start = r.int_(gt, f, "start", n0 + 1)
-    base = {k: gt[k] for k in ("kind", "size", "aim", "beam_spread_deg", "lumens", "power_w",
-                              "primaries", "housing", "depth") if k in gt}
-    st = gt.get("sensor")
-    if st is not None and not isinstance(st, dict):
-        raise r.err(f + ".sensor", "expected a table (offset, id_format, model, ...)")
-    cells = [(i, j) for j in range(ny) for i in range(nx)] if order == "x-first" else \
+        for k in ("origin", "pitch"):
+            if g[k] is None:
+                raise r.err(f"{f}.{k}", "missing; give a list of 2 numbers (or an extent = "
+                            "[x0, y0, x1, y1] instead of origin and pitch)")
+        (ox, oy), (px, py) = g["origin"], g["pitch"]
+    fmt = g["id_format"]
+    start = n0 + 1 if g["start"] is None else g["start"]
+    base = {k: gt[k] for k in GRID_FIXTURE_KEYS if k in gt}
+    st = g["sensor"]
+    cells = [(i, j) for j in range(ny) for i in range(nx)] if g["order"] == "x-first" else \
             [(i, j) for i in range(nx) for j in range(ny)]
     fixtures, sensors, index = [], [], {}
     for k, (i, j) in enumerate(cells):
@@ -784,27 +765,25 @@ def _fixture_grid(r: _R, gt: Any, f: str, n0: int, sdef: dict):
             fid = fmt.format(n=n, i=i, j=j)
         except (KeyError, ValueError, IndexError, TypeError, AttributeError):
             raise r.err(f + ".id_format", f"{fmt!r}: use {{n}}, {{i}}, {{j}} fields, e.g. 'F{{n:02d}}'") from None
-        ii = nx - 1 - i if flip_x else i
-        jj = ny - 1 - j if flip_y else j
+        ii = nx - 1 - i if g["flip_x"] else i
+        jj = ny - 1 - j if g["flip_y"] else j
         pos = (ox + ii * px, oy + jj * py, z)
-        d = dict(base)
-        d["id"] = fid
-        # position is already in metres: bypass the unit scale
-        fx = _fixture(_R(r.src, r.scale), {**d, "position": [0, 0, 0]}, f"{f}[{fid}]", fid)
-        fx = replace(fx, position=pos)
+        # position is already in metres: the fixture is read at the origin, then placed
+        fx = replace(_fixture(r, {**base, "id": fid, "position": [0, 0, 0]}, f"{f}[{fid}]", fid),
+                     position=pos)
         fixtures.append(fx)
         index[(i, j)] = fid
         if st is not None:
             sd = dict(st)
-            off = r.vec(sd, f + ".sensor", "offset", 3, (0.0, 0.0, -0.02), length=True)
+            off = r.value(sd, f + ".sensor", Field("offset", Vector(3, length=True), (0.0, 0.0, -0.02)))
             sfmt = sd.pop("id_format", "S{n:02d}")
             sd.pop("offset", None)
             try:
                 sid = str(sfmt).format(n=n, i=i, j=j)
             except (KeyError, ValueError, IndexError, TypeError, AttributeError):
                 raise r.err(f + ".sensor.id_format", f"{sfmt!r}: use {{n}}, {{i}}, {{j}}") from None
-            s = _sensor(r, {**sd, "position": [0, 0, 0], "id": sid, "fixture": fid},
-                        f"{f}.sensor[{sid}]", sid, sdef)
+            s = _sensor(r, {**sdef, **sd, "position": [0, 0, 0], "id": sid, "fixture": fid},
+                        f"{f}.sensor[{sid}]", sid)
             sensors.append(replace(s, position=(pos[0] + off[0], pos[1] + off[1], pos[2] + off[2])))
     adj = []
     for (i, j), a in index.items():
@@ -834,7 +813,7 @@ def auto_adjacency(fixtures: list[FixtureSpec] | tuple[FixtureSpec, ...]) -> lis
     return out
 
 
-def _check_window_overlap(r: _R, windows: list[Window]) -> None:
+def _check_window_overlap(r: Reader, windows: list[Window]) -> None:
     for a in range(len(windows)):
         for b in range(a + 1, len(windows)):
             wa, wb = windows[a], windows[b]
