@@ -204,6 +204,10 @@ def _err(where: str, fld: str, msg: str) -> BundleError:
 #: a surface facing it): a larger one is a damaged or mis-scaled file, and products of such
 #: numbers overflow in the control law.
 MAX_LUX = 1e7
+#: The largest value in the bundle's own normalised unit (the farm scales ``C`` to a maximum
+#: of 1, and daylight through a window is at most some thousands of times a fixture's share):
+#: far above anything real, far below where squares and sums of squares overflow.
+MAX_NORMALISED = 1e9
 #: Plausibility limits of a manifest (a bundle is one room: coordinates within 100 km).
 LIMITS = {
     "coordinate": Limit(1e5, "m", "a coordinate in a room", "correct it or re-bake the bundle"),
@@ -332,6 +336,11 @@ def _check_arrays(tf: str, arr: dict[str, np.ndarray], M: int, N: int, T: int, l
             bad = np.argwhere(a < 0)[0].tolist()
             raise _err(tf, name, f"negative light ({a[tuple(bad)]:.3g}) at index {bad}; "
                        "light transport is non-negative")
+        if a.size and float(np.max(a)) > MAX_NORMALISED:
+            bad = np.unravel_index(int(np.argmax(a)), a.shape)
+            raise _err(tf, name, f"{float(a[bad]):.3g} at index {list(map(int, bad))} is more "
+                       f"than the plausible {MAX_NORMALISED:.0e} in normalised units (C's largest "
+                       "entry is 1); the file is damaged or mis-scaled: re-bake the bundle")
         if a.size and float(np.max(a)) > MAX_LUX / lpu:
             bad = np.unravel_index(int(np.argmax(a)), a.shape)
             raise _err(tf, name, f"{float(a[bad]):.3g} at index {list(map(int, bad))} times "

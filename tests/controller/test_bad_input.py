@@ -134,3 +134,17 @@ def test_complex_or_text_transport_and_mistyped_image_entries_are_named(toy_dir)
             load_bundle(toy_dir)
         _edit_manifest(toy_dir, lambda m, key=key: m.pop(key))
     load_bundle(toy_dir)
+
+
+@pytest.mark.parametrize("scale, lux_per_unit", [(1e307, None), (1e307, 1e-300), (1e12, None)])
+def test_overflowing_transport_is_refused_on_load_naming_the_array(toy_dir, scale, lux_per_unit):
+    tp = toy_dir / "transport.npz"
+    with np.load(tp) as z:
+        arr = {k: np.array(z[k]) for k in z.files}
+    arr["C"] = arr["C"] * scale
+    np.savez(tp, **arr)
+    if lux_per_unit is not None:
+        _edit_manifest(toy_dir, lambda m: m["units"].__setitem__("lux_per_unit", lux_per_unit))
+    with pytest.raises(BundleError, match=r"transport\.npz: field 'C': .* more than the plausible "
+                                          r".*re-bake the bundle"):
+        load_bundle(toy_dir)
