@@ -4,7 +4,9 @@ Each package owns its subcommands in its own ``cli.py`` module, which defines
 ``add_commands(subparsers)``; this file only assembles them, in the order ``--help`` shows.
 A mistake the user can fix raises a :class:`~.bundle.errors.UserError` (every package's
 own error class derives from it): it is printed on one line, without a traceback, and the
-exit status is 2. None of the command modules imports bpy at import time.
+exit status is 2. So are a mistyped option (argparse's own errors, without the usage block)
+and an operating-system refusal that no command foresaw (an ``OSError``: the path and the
+reason). None of the command modules imports bpy at import time.
 """
 
 from __future__ import annotations
@@ -34,8 +36,24 @@ class LightloopError(UserError):
     """A user-facing error raised by the top-level command line itself."""
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """argparse with its usage errors on one line, like every other error (exit 2); the
+    subcommands' parsers are of this class too."""
+
+    def error(self, message: str):  # type: ignore[override]
+        self.exit(2, f"{self.prog}: error: {message} (see '{self.prog} --help')\n")
+
+
+def os_error_line(e: OSError) -> str:
+    """An operating-system error as one line: the path, the reason, what to check."""
+    if e.filename is not None and e.strerror:
+        return (f"{e.filename}: {e.strerror}; check the path, its permissions and the free "
+                "space, then rerun")
+    return str(e)
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="lightloop",
         description="Pre-visualise and tune a lighting controller in one specific room.",
     )
@@ -52,13 +70,17 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 0
+    name = " ".join(x for x in (args.command, getattr(args, "farm_command", None)) if x)
     try:
         rc = args.func(args)
     except KeyboardInterrupt:
         print("\nlightloop: interrupted; finished work is kept, rerun to resume", file=sys.stderr)
         return 130
     except (UserError, FileNotFoundError) as e:  # carry their own clear message
-        print(f"lightloop {args.command}: error: {e}", file=sys.stderr)
+        print(f"lightloop {name}: error: {e}", file=sys.stderr)
+        return 2
+    except OSError as e:  # the operating system refused something no check foresaw
+        print(f"lightloop {name}: error: {os_error_line(e)}", file=sys.stderr)
         return 2
     return int(rc or 0)
 

@@ -1,6 +1,6 @@
 """Build and validate the Lightloop extension zip with Blender's own extension CLI (no bpy import).
 
-    python -m lightloop.addon.build_extension [--out DIR] [--validate-only]
+    python -m lightloop.addon.build_extension [--out DIR] [--validate-only]   # DIR: ./dist
     python -m lightloop.addon.build_extension --wheels [--platform linux-x64 ...] [--wheel-dir DIR]
 
 The CLI is ``blender_ext.py``, shipped inside the PyPI bpy wheel at
@@ -91,9 +91,17 @@ def validate(path: str | Path, cli: list[str] | None = None) -> str:
     return _run((cli or find_cli()) + ["validate", str(path)])
 
 
-def build(source: str | Path = ROOT, out_dir: str | Path = ROOT / "dist", cli: list[str] | None = None,
+def default_out() -> Path:
+    """``./dist`` in the current folder: never inside the installed package (``ROOT``), where a
+    build would land in site-packages or be picked up by the next build's source tree."""
+    return Path.cwd() / "dist"
+
+
+def build(source: str | Path = ROOT, out_dir: str | Path | None = None, cli: list[str] | None = None,
           split_platforms: bool = False) -> list[Path]:
-    """Build the zip(s) from ``source`` into ``out_dir``; returns the zip paths."""
+    """Build the zip(s) from ``source`` into ``out_dir`` (default :func:`default_out`);
+    returns the zip paths."""
+    out_dir = default_out() if out_dir is None else out_dir
     cli = cli or find_cli()
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -167,7 +175,9 @@ def build_with_wheels(out_dir: Path, platforms: list[str], wheel_dir: Path | Non
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m lightloop.addon.build_extension",
                                  description="Build and validate the Lightloop Blender extension zip.")
-    ap.add_argument("--out", default=str(ROOT / "dist"), help="output folder (default: dist/)")
+    ap.add_argument("--out", default=None, metavar="DIR",
+                    help="folder for the zip(s) (default: dist/ in the current folder, never inside "
+                         "the package)")
     ap.add_argument("--validate-only", action="store_true", help="only validate the source manifest")
     ap.add_argument("--wheels", action="store_true",
                     help="also bundle scipy, colour-science, matplotlib wheels (one zip per platform)")
@@ -175,16 +185,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--wheel-dir", default=None, help="use the wheels in this folder instead of pip download")
     ap.add_argument("--blender-ext", default=None, help="path to blender_ext.py")
     a = ap.parse_args(argv)
+    out = Path(a.out) if a.out else default_out()
     try:
         cli = find_cli(a.blender_ext)
         print(validate(ROOT, cli).strip())
         if a.validate_only:
             return 0
         if a.wheels:
-            zips = build_with_wheels(Path(a.out), a.platform,
+            zips = build_with_wheels(out, a.platform,
                                      Path(a.wheel_dir) if a.wheel_dir else None, cli)
         else:
-            zips = build(ROOT, a.out, cli)
+            zips = build(ROOT, out, cli)
     except BuildError as e:
         print(f"build_extension: error: {e}", file=sys.stderr)
         return 2

@@ -20,6 +20,13 @@ from ..bundle import atomic_write_bytes, atomic_write_text
 from . import logic, plotting, presets
 
 
+def as_entered(values) -> str:
+    """A list of panel values as the user typed them: Blender keeps float properties in
+    single precision, so 0.48 comes back as 0.47999998927116394; the shortest decimal that
+    is the same single-precision number is what was entered (``[0.48, 0.48, 0.48]``)."""
+    return "[" + ", ".join(np.format_float_positional(np.float32(v), trim="-") for v in values) + "]"
+
+
 def _trace_arrays(result: logic.RunResult) -> dict[str, np.ndarray]:
     t = result.trace
     out = {"frames": np.asarray(result.frames, dtype=float)}
@@ -100,10 +107,10 @@ def write_report(out_dir, bundle, result: logic.RunResult, settings: logic.RunSe
     lines += [f"- weights: aUc = {w[0]:g}, aUb = {w[1]:g}, aE = {w[2]:g}"
               + (f" (aE = {settings.alpha_e_late:g} from {settings.switch_seconds:g} s)"
                  if settings.alpha_e_late is not None else ""),
-              f"- setpoint u_sp = {list(settings.setpoint)}"
-              + (f"; {', '.join(settings.bright_fixtures)} at {list(settings.bright_setpoint)}"
+              f"- setpoint u_sp = {as_entered(settings.setpoint)}"
+              + (f"; {', '.join(settings.bright_fixtures)} at {as_entered(settings.bright_setpoint)}"
                  if settings.bright_fixtures else ""),
-              f"- initial state {list(settings.initial_u)}, {settings.iterations} iterations per step, "
+              f"- initial state {as_entered(settings.initial_u)}, {settings.iterations} iterations per step, "
               f"daylight {'on' if settings.daylight else 'off'}",
               f"- steps {result.first_step}..{result.first_step + len(result.frames) - 1} "
               f"(frame f = step f), {result.step_seconds:g} s per step", ""]

@@ -1,22 +1,27 @@
 """The bundle: the one hand-off between the bpy side (farm, add-on) and the pure side.
 
 The ground floor of lightloop: it imports nothing else of ours, and everything else may
-import it. ``format`` (Bundle, Fixture, Sensor, load, save, validate), ``atomic`` (files
-written as sets, never half-written), ``lightmaps`` (the EXR images), ``views`` (what is
-shown and how people name fixtures), ``errors`` (the one user-facing error class).
+import it. ``format`` (Bundle, Fixture, Sensor, load, save, validate), ``schema`` (the declarative
+checks that the format and room files use), ``atomic`` (files written as sets, never
+half-written), ``outputs`` (which paths a command may write: never a user's file, never
+inside a bundle), ``progress`` (terminal progress for long runs), ``lightmaps`` (the EXR
+images), ``views`` (what is shown and how people name fixtures), ``errors`` (the one
+user-facing error class).
 The format is specified in docs/bundle.md.
 """
 
 from .atomic import (OutputError, atomic_write_bytes, atomic_write_files, atomic_write_text,
-                     swap_in_dir)
+                     make_staging_dir, swap_in_dir)
 from .errors import UserError
 from .format import (CHANNELS, FORMAT, LIGHTMAPS, MANIFEST, TRANSPORT, VERSION, Bundle,
                      BundleError, Fixture, Sensor, load_bundle, normalise, save_bundle)
+from .outputs import claim_file, claim_files, claim_folder, refuse_inside_bundle
 from .views import (LUMINANCE_WEIGHTS, display_set, find_fixture, fixture_number,
                     reading_luminance, sensor_of_fixture)
 
 __all__ = ["OutputError", "atomic_write_bytes", "atomic_write_files", "atomic_write_text",
-           "swap_in_dir", "UserError", "CHANNELS", "FORMAT", "LIGHTMAPS", "MANIFEST",
+           "make_staging_dir", "swap_in_dir", "claim_file", "claim_files", "claim_folder",
+           "refuse_inside_bundle", "UserError", "CHANNELS", "FORMAT", "LIGHTMAPS", "MANIFEST",
            "TRANSPORT", "VERSION", "Bundle", "BundleError", "Fixture", "Sensor", "load_bundle",
            "normalise", "save_bundle", "LUMINANCE_WEIGHTS", "display_set", "find_fixture",
            "fixture_number", "reading_luminance", "sensor_of_fixture"]

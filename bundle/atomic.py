@@ -20,6 +20,15 @@ from pathlib import Path
 from .errors import UserError
 
 
+def _umask() -> int:
+    """The process's umask, read without changing it (``/proc``; 022 where unreadable)."""
+    try:
+        with open("/proc/self/status") as fh:
+            return next(int(ln.split()[1], 8) for ln in fh if ln.startswith("Umask:"))
+    except (OSError, StopIteration, ValueError, IndexError):
+        return 0o022
+
+
 def _new_file_mode(path: Path) -> int:
     """The mode an ordinary ``open(path, "w")`` would give: the existing file's, or
     ``0o666`` less the umask (``mkstemp`` makes 0600 files, which a web server or a
@@ -28,12 +37,16 @@ def _new_file_mode(path: Path) -> int:
         return path.stat().st_mode & 0o7777
     except OSError:
         pass
-    try:
-        with open("/proc/self/status") as fh:
-            umask = next(int(ln.split()[1], 8) for ln in fh if ln.startswith("Umask:"))
-    except (OSError, StopIteration, ValueError, IndexError):
-        umask = 0o022
-    return 0o666 & ~umask
+    return 0o666 & ~_umask()
+
+
+def make_staging_dir(parent: str | os.PathLike, name: str, suffix: str = ".tmp") -> Path:
+    """A new temporary folder beside ``parent/name`` with the mode ``mkdir`` would give
+    (0777 less the umask), not ``mkdtemp``'s 0700: a staged folder renamed into place (a
+    bundle) must be as readable as its files for the other accounts of a shared farm."""
+    d = Path(tempfile.mkdtemp(prefix=f".{name}.", suffix=suffix, dir=parent))
+    os.chmod(d, 0o777 & ~_umask())
+    return d
 
 
 class OutputError(UserError, ValueError):

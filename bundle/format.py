@@ -21,7 +21,6 @@ import datetime as _dt
 import json
 import os
 import shutil
-import tempfile
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -29,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from .atomic import swap_in_dir
+from .atomic import make_staging_dir, swap_in_dir
 from .errors import UserError
 from .schema import (Array, Field, Id, Limit, Number, Object, OneOf, Reader, Schema, Text, Vector,
                      check_pairs, unique_ids)
@@ -424,7 +423,7 @@ def save_bundle(bundle: Bundle, path: str | os.PathLike, *, lightmaps_from: str 
     bundle.validate(str(path))
     dest = Path(path)
     dest.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{dest.name}.", suffix=".tmp", dir=dest.parent))
+    tmp = make_staging_dir(dest.parent, dest.name)
     try:
         (tmp / MANIFEST).write_text(json.dumps(bundle.manifest(), indent=1) + "\n", encoding="utf-8")
         with open(tmp / TRANSPORT, "wb") as fh:

@@ -205,7 +205,7 @@ def _jump_matrix(H: np.ndarray, eta: float, K: int) -> np.ndarray | None:
 def run(C_hat, y_des, plant, n_steps: int, *, adjacency, e, weights, iterations: int = 30,
         u0=None, eta=None, step_seconds: float = 600.0, noise_std: float = 0.0, seed=None,
         record_iterations: bool = False, power_w=None, times: list[str] | None = None,
-        accelerate: bool = True) -> Trace:
+        accelerate: bool = True, progress=None) -> Trace:
     """Run the feedback law for ``n_steps`` time steps of ``iterations`` updates each.
 
     ``weights`` is a :class:`Weights` or an (n_steps, 3) per-step schedule; ``eta`` a fixed
@@ -214,7 +214,8 @@ def run(C_hat, y_des, plant, n_steps: int, *, adjacency, e, weights, iterations:
     ``Trace.power_w`` in watts (without it: ``e . u``, in full-white fixture equivalents).
     ``times`` (ISO-8601, at least ``n_steps``) sets ``t_seconds``; otherwise steps are
     ``step_seconds`` apart. ``accelerate=False`` turns off the exact jump (same result to
-    rounding).
+    rounding). ``progress``: a callback ``progress("steps", done, n_steps)`` called after
+    each step (``bundle.progress``).
     """
     C_hat = np.asarray(C_hat, dtype=float)
     if C_hat.ndim != 2 or C_hat.shape[1] % 3 or C_hat.shape[0] % 3:
@@ -252,10 +253,11 @@ def run(C_hat, y_des, plant, n_steps: int, *, adjacency, e, weights, iterations:
     u_it = y_it = t_it = None
     if fast and not record_iterations:
         U, Y, jumps = _run_linear(C_hat, y_des, plant, n_steps, K, adj, e, W, etas, u, rng,
-                                  noise_std, accelerate)
+                                  noise_std, accelerate, progress)
     else:
         U, Y, u_it, y_it, t_it = _run_general(C_hat, y_des, plant, n_steps, K, adj, e, W, etas,
-                                              u, rng, noise_std, t_sec, dts, record_iterations)
+                                              u, rng, noise_std, t_sec, dts, record_iterations,
+                                              progress)
         jumps = 0
 
     terms, J, kkt = end_of_step_metrics(U, Y, y_des, C_hat, adj, e, W, etas)
@@ -277,7 +279,8 @@ def _step_keys(W, etas) -> tuple[np.ndarray, list[tuple[float, float, float]]]:
     return idx, list(keys)
 
 
-def _run_linear(C_hat, y_des, plant, n_steps, K, adj, e, W, etas, u, rng, noise_std, accelerate):
+def _run_linear(C_hat, y_des, plant, n_steps, K, adj, e, W, etas, u, rng, noise_std, accelerate,
+                progress=None):
     """Fast path for ``y = C u + d_t``: ``u <- clip(A u - eta lin_t)`` (see module doc)."""
     m3, n3 = C_hat.shape
     C = plant.C
@@ -313,6 +316,8 @@ def _run_linear(C_hat, y_des, plant, n_steps, K, adj, e, W, etas, u, rng, noise_
     y_noise = np.zeros((n_steps, m3)) if rng is not None else None
     idx_list = idx.tolist()
     for t in range(n_steps):
+        if progress is not None:
+            progress("steps", t, n_steps)
         q = idx_list[t]
         A, MkH = operators(q)
         if rng is not None:
@@ -342,6 +347,8 @@ def _run_linear(C_hat, y_des, plant, n_steps, K, adj, e, W, etas, u, rng, noise_
             _clip(buf, 0.0, 1.0, out=buf)
             u, buf = buf, u
         U[t] = u
+    if progress is not None:
+        progress("steps", n_steps, n_steps)
     Y = U @ C.T + Dd
     if y_noise is not None:
         Y += y_noise
@@ -349,7 +356,7 @@ def _run_linear(C_hat, y_des, plant, n_steps, K, adj, e, W, etas, u, rng, noise_
 
 
 def _run_general(C_hat, y_des, plant, n_steps, K, adj, e, W, etas, u, rng, noise_std, t_sec,
-                 dts, record_iterations):
+                 dts, record_iterations, progress=None):
     """Any plant: read ``y`` from ``plant.measure`` at every iteration (the paper's law)."""
     m3, n3 = C_hat.shape
     N = n3 // 3
@@ -384,6 +391,8 @@ def _run_general(C_hat, y_des, plant, n_steps, K, adj, e, W, etas, u, rng, noise
         if z is not None:
             y = y + z[K]
         U[t], Y[t] = u, y
+        if progress is not None:
+            progress("steps", t + 1, n_steps)
     return U, Y, u_it, y_it, t_it
 
 

@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from ..bundle import UserError
+from ..bundle.outputs import claim_folder
 
 
 class DemoError(UserError, ValueError):
@@ -26,7 +27,11 @@ def _demo(args: argparse.Namespace) -> int:
         raise DemoError(str(e)) from None
     if args.workers is not None and args.workers < 1:
         raise DemoError(f"--workers: expected a positive number, got {args.workers}")
-    res = run_demo(out=args.out, quality=args.quality, only=args.only, workers=args.workers)
+    from .state import STATE_FILE
+
+    # --out: absent, empty or an earlier demo's folder, not in a bundle, writable
+    with claim_folder(args.out, command="demo", marker=STATE_FILE, force=args.force):
+        res = run_demo(out=args.out, quality=args.quality, only=args.only, workers=args.workers)
     print()
     print(summary_table(res))
     bad = [s for s, d in res.sections.items() if d.get("status") == "failed"]
@@ -39,7 +44,13 @@ def _report(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if not (out / "runs").is_dir():
         raise DemoError(f"{out}/runs: no saved runs here; run 'lightloop demo --out {out}' first")
-    path = build_report(out)
+    from .state import STATE_FILE
+
+    # OUT/report: a demo's own (OUT holds its state), absent, empty or an earlier report; not
+    # in a bundle; writable
+    ours = args.force or (out / STATE_FILE).exists()
+    with claim_folder(out / "report", command="report", marker="index.html", force=ours):
+        path = build_report(out)
     print(f"report: {path}")
     return 0
 
@@ -56,9 +67,13 @@ def add_commands(subparsers) -> None:
     p.add_argument("--only", default=None,
                    help="comma list of parts: exp1,exp2,exp3,exp4,sweep,shade,video (default: all)")
     p.add_argument("--workers", type=int, default=None, help="bake worker processes")
+    p.add_argument("--force", action="store_true",
+                   help="write into an --out folder that holds files lightloop did not write")
     p.set_defaults(func=_demo)
 
     r = subparsers.add_parser("report", help="rebuild OUT/report/index.html from saved runs",
                               description="Rebuild the demo report from OUT/runs (no simulation).")
     r.add_argument("--out", default="out", help="the demo's output folder (default: out)")
+    r.add_argument("--force", action="store_true",
+                   help="write OUT/report into a folder that holds files lightloop did not write")
     r.set_defaults(func=_report)

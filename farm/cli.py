@@ -33,6 +33,12 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--blender", default=None,
                    help="run workers in this Blender binary instead of the bpy module")
     p.add_argument("--quiet", action="store_true", help="no progress output")
+    p.add_argument("--force", action="store_true",
+                   help="replace a bundle that calibrate (not the farm) made, or write the cache "
+                        "into a folder that is not a farm cache")
+    p.add_argument("--max-memory", type=float, default=None, metavar="GB",
+                   help="memory the bake may use (default: what this machine has available); the "
+                        "bake is refused before it starts when its estimate is larger")
     p.set_defaults(func=_bake)
     dask_cli.add_executor_arguments(p)
 
@@ -44,12 +50,17 @@ def _bake(args: argparse.Namespace) -> int:
     from .runner import bake
 
     if args.workers < 1:
-        raise FarmError("--workers must be at least 1")
+        raise FarmError(f"--workers must be at least 1, got {args.workers}")
+    if args.retries < 0:
+        raise FarmError(f"--retries must be 0 or more, got {args.retries}")
+    if args.max_memory is not None and not args.max_memory > 0:
+        raise FarmError(f"--max-memory: expected a number of GB > 0, got {args.max_memory}")
     executor = dask_cli.executor_from_args(args)
     try:
         out = bake(args.room, args.out, quality=args.quality, workers=args.workers,
                    executor=executor, progress=not args.quiet, cache=args.cache,
-                   retries=args.retries, blender=args.blender)
+                   retries=args.retries, blender=args.blender, force=args.force,
+                   max_memory_gb=args.max_memory)
     finally:
         if executor is not None and hasattr(executor, "close"):
             executor.close()

@@ -106,6 +106,28 @@ def check_scheduler_address(sched: str | None) -> None:
                               f"or tls://HOST:8786")
 
 
+def check_scheduler_file(path: str | None) -> None:
+    """Refuse a ``--scheduler-file`` that is missing or is not the JSON a Dask scheduler
+    writes, before Dask waits for it (it would wait out its whole timeout)."""
+    if not path:
+        return
+    import json
+
+    try:
+        d = json.loads(open(path, encoding="utf-8").read())
+    except OSError as e:
+        raise DaskOptionError(f"--scheduler-file {path}: cannot be read ({e.strerror}); give "
+                              "the file 'dask scheduler --scheduler-file' wrote") from None
+    except ValueError:
+        raise DaskOptionError(f"--scheduler-file {path}: not a scheduler file (JSON with an "
+                              "'address'); give the file 'dask scheduler --scheduler-file' "
+                              "wrote") from None
+    if not isinstance(d, dict) or not isinstance(d.get("address"), str):
+        raise DaskOptionError(f"--scheduler-file {path}: has no 'address'; give the file "
+                              "'dask scheduler --scheduler-file' wrote")
+    check_scheduler_address(d["address"])
+
+
 def executor_from_args(args: argparse.Namespace) -> Any:
     """A :class:`DaskExecutor` for ``--scheduler``/``--scheduler-file``/``--cluster``, else None."""
     sched, sfile, cluster = (getattr(args, n, None) for n in ("scheduler", "scheduler_file", "cluster"))
@@ -115,6 +137,7 @@ def executor_from_args(args: argparse.Namespace) -> Any:
     if len(chosen) > 1:
         raise DaskOptionError(f"give only one of {' / '.join(chosen)}")
     check_scheduler_address(sched)
+    check_scheduler_file(sfile)
     try:
         from .dask_executor import DaskExecutor
     except ImportError as e:  # pragma: no cover - dask missing
@@ -164,6 +187,7 @@ def _doctor(args: argparse.Namespace) -> int:
         if args.scheduler and args.scheduler_file:
             raise DaskOptionError("give either --scheduler or --scheduler-file, not both")
         check_scheduler_address(args.scheduler)
+        check_scheduler_file(args.scheduler_file)
         try:
             from distributed import Client
         except ImportError as e:  # pragma: no cover

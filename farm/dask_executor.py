@@ -51,6 +51,7 @@ from typing import Any, Callable, TextIO
 
 from ..bundle import UserError
 from .executors import TASK_FN, OnDone, resolve_fn
+from .lifetime import child_env
 
 # One bpy per process: tasks in one worker process must not overlap (bpy has one global
 # scene state and we redirect the process's stdout/stderr into the task's log).
@@ -161,7 +162,7 @@ def _run_subprocess(task: dict[str, Any], cmd: list[str]) -> dict[str, Any]:
         out = open(log, "ab") if log else subprocess.DEVNULL
         try:
             rc = subprocess.run(cmd + [path], stdout=out, stderr=subprocess.STDOUT,
-                                stdin=subprocess.DEVNULL).returncode
+                                stdin=subprocess.DEVNULL, env=child_env()).returncode
         finally:
             if log:
                 out.close()  # type: ignore[union-attr]

@@ -10,7 +10,13 @@
 * **atomic**: every output is written to a temporary sibling and renamed; the bundle is
   assembled beside ``out`` and swapped in with a rename;
 * **failures**: a failed task is retried (``retries`` times), then reported with the tail
-  of its log; everything else still runs and finished work is never lost.
+  of its log; everything else still runs and finished work is never lost. A failure that
+  cannot pass on a retry (a file the operating system refuses to write: permission
+  denied, a read-only or full disk) is not retried and is reported in one line;
+* **checked first**: before any worker starts, the output paths are claimed
+  (``bundle.outputs``: ``--out`` is absent, empty or a bundle the farm made, not inside
+  another bundle; ``--cache`` is absent, empty or a farm cache; both writable) and the
+  bake's memory is estimated (``farm/memory.py``) and refused when it cannot fit.
 
 Task outputs live in a cache directory beside the bundle (``<out>.farm/`` unless given),
 so the bundle itself stays a clean, self-contained directory.
@@ -27,6 +33,8 @@ from pathlib import Path
 from typing import Any, Callable, TextIO
 
 from ..bundle import UserError
+from ..bundle.outputs import claim_folder, ensure_writable_folder, is_bundle, refuse_inside_bundle
+from ..bundle.progress import clock
 from .executors import TASK_FN, Executor, WorkerStartError, default_executor
 from .plan import bundle_key, estimate_seconds, stage1, stage2
 from .quality import Quality, get_quality
@@ -70,11 +78,7 @@ def clean_temporaries(cache: Path) -> int:
 # ---------------------------------------------------------------------------------------
 # progress
 # ---------------------------------------------------------------------------------------
-def _fmt(sec: float) -> str:
-    sec = max(0, int(round(sec)))
-    h, rem = divmod(sec, 3600)
-    m, s = divmod(rem, 60)
-    return f"{h}:{m:02d}:{s:02d}" if h else f"{m}:{s:02d}"
+_fmt = clock
 
 
 class Progress:
@@ -153,6 +157,7 @@ def run_tasks(tasks: list[dict[str, Any]], executor: Executor, *, retries: int =
         return [], []
     prog = Progress(todo, getattr(executor, "parallelism", 1), stream, label)
     ran: list[dict[str, Any]] = []
+    final: list[dict[str, Any]] = []  # failed in a way no retry can mend
     attempt = 0
     pending = todo
     last: dict[str, dict[str, Any]] = {}
@@ -169,7 +174,7 @@ def run_tasks(tasks: list[dict[str, Any]], executor: Executor, *, retries: int =
             else:
                 failed.append(task)
                 last[task["id"]] = outcome
-                if attempt >= retries:
+                if attempt >= retries or not retryable(outcome):
                     prog.update(task, outcome)
                 elif stream is not None:
                     stream.write(f"[{label}] {task['id']} failed ({outcome.get('error')}); "
@@ -178,11 +183,33 @@ def run_tasks(tasks: list[dict[str, Any]], executor: Executor, *, retries: int =
                 on_result(task, outcome)
 
         executor.map(TASK_FN, pending, on_done)
-        if not failed or attempt >= retries:
-            return ran, [(t, last[t["id"]]) for t in failed]
+        final += [t for t in failed if not retryable(last[t["id"]])]
+        again = [t for t in failed if retryable(last[t["id"]])]
+        if not again or attempt >= retries:
+            return ran, [(t, last[t["id"]]) for t in final + again]
         attempt += 1
-        pending = failed
-    return ran, []
+        pending = again
+    return ran, [(t, last[t["id"]]) for t in final]
+
+
+#: operating-system errors that a retry cannot mend (the same write fails the same way)
+_LASTING_OS_ERRORS = ("PermissionError", "IsADirectoryError", "NotADirectoryError",
+                      "FileExistsError")
+_LASTING_ERRNO = ("[Errno 13]", "[Errno 1]", "[Errno 28]", "[Errno 30]", "[Errno 36]",
+                  "[Errno 122]")  # EACCES, EPERM, ENOSPC, EROFS, ENAMETOOLONG, EDQUOT
+
+
+def os_failure(outcome: dict[str, Any]) -> bool:
+    """True when a task failed because the operating system refused a file operation in a
+    way that a retry cannot mend (permission denied, read-only or full disk, ...)."""
+    err = str(outcome.get("error") or "")
+    return err.split(":", 1)[0].strip() in _LASTING_OS_ERRORS or any(e in err for e in _LASTING_ERRNO)
+
+
+def retryable(outcome: dict[str, Any]) -> bool:
+    """Whether a failed task may pass on another attempt (a crash, a flaky render: yes; a
+    refused write: no)."""
+    return not os_failure(outcome)
 
 
 def _log_tail(path: str | None, n: int = 15) -> str:
@@ -193,6 +220,14 @@ def _log_tail(path: str | None, n: int = 15) -> str:
 
 
 def failure_report(failures: list[tuple[dict[str, Any], dict[str, Any]]]) -> str:
+    """What failed: one line when every failure is a refused file operation (the same fix
+    for all), else each task's error and the tail of its log."""
+    if failures and all(os_failure(o) for _, o in failures):
+        t, o = failures[0]
+        more = f" ({len(failures)} tasks failed the same way)" if len(failures) > 1 else ""
+        return (f"{t['id']}: {o.get('error')}{more}; the operating system refused the write, so "
+                "it was not retried: check that --out and --cache are writable and the disk "
+                "has room, then rerun (finished work is kept)")
     parts = [f"{len(failures)} task(s) failed after retries (finished work is kept; rerun to retry):"]
     for t, o in failures[:10]:
         parts.append(f"  {t['id']}: {o.get('error')}\n  log: {t.get('log')}\n{_log_tail(t.get('log'))}")
@@ -222,23 +257,31 @@ def plan_bake(room: str | os.PathLike | RoomSpec, out: str | os.PathLike, qualit
 def bake(room: str | os.PathLike | RoomSpec, out: str | os.PathLike, quality: str | Quality = "draft",
          workers: int = 2, executor: Executor | None = None, progress: bool | TextIO = True, *,
          cache: str | os.PathLike | None = None, retries: int = 1, blender: str | None = None,
-         threads: int | None = None) -> Path:
+         threads: int | None = None, force: bool = False,
+         max_memory_gb: float | None = None) -> Path:
     """Bake ``room`` (built-in name, .toml spec or .blend) into the bundle directory ``out``.
 
     Plans one task per basis, runs the missing ones on ``executor`` (a local pool of
     ``workers`` processes by default), assembles the bundle and returns its path. An
     unchanged rerun does no work. Raises :class:`FarmError` if tasks still fail after
     ``retries``; everything that finished stays in the cache for the next run.
+
+    Before any work: the output paths are checked (:func:`check_outputs`; ``force`` lets a
+    bake replace a bundle that ``calibrate`` made or a foreign cache folder) and, on the
+    local pool, the memory estimate must fit ``max_memory_gb`` (default: what the machine
+    has available; ``farm/memory.py``).
     """
     stream: TextIO | None = sys.stderr if progress is True else (progress or None)  # type: ignore[assignment]
     spec, data, q, cache_p, t1 = plan_bake(room, out, quality, cache)
     if spec.blend is None and data is None:
         raise FarmError(f"{spec.source}: a spec room must come from a .toml file")
     out_p = Path(out).resolve()
-    if out_p.exists() and (not out_p.is_dir() or (any(out_p.iterdir()) and not (out_p / "manifest.json").exists())):
-        raise FarmError(f"{out_p}: exists and is not a lightloop bundle; refusing to replace it "
-                        "(choose another --out or remove it)")
+    cache_claim = check_outputs(out_p, cache_p, force=force)
+    local = executor is None
+    if local and spec.blend is None:
+        check_memory(spec.source, _spec_extent(spec), q, workers, max_memory_gb)
     cache_p.mkdir(parents=True, exist_ok=True)
+    cache_claim.record()
     clean_temporaries(cache_p)
     own = executor is None
     ex = executor or default_executor(workers, blender)
@@ -253,6 +296,8 @@ def bake(room: str | os.PathLike | RoomSpec, out: str | os.PathLike, quality: st
         if fails:
             raise FarmError(failure_report(fails))
         room_desc = json.loads(Path(t1["outputs"][1]).read_text(encoding="utf-8"))
+        if local and spec.blend is not None:  # a .blend's size is known once it is scanned
+            check_memory(spec.source, _desc_extent(room_desc, spec), q, par, max_memory_gb)
         try:
             tasks = stage2(spec, room_desc, q, cache_p)
         except ValueError as e:  # a room the basis plan cannot serve (no fixtures, clashing ids)
@@ -280,6 +325,61 @@ def bake(room: str | os.PathLike | RoomSpec, out: str | os.PathLike, quality: st
         stream.write(f"[bake] wrote {out_p} ({len(ran)} task(s) run, "
                      f"{len(tasks) - len(ran)} cached) in {_fmt(time.monotonic() - t_start)}\n")
     return out_p
+
+
+def check_outputs(out: Path, cache: Path, *, force: bool = False):
+    """Refuse, before any work, an ``--out`` or ``--cache`` the bake must not write.
+
+    ``out`` must be absent, an empty folder, or a bundle the farm made (``force`` also lets
+    it replace a bundle ``calibrate`` made, or one with no farm record), not inside another
+    bundle, in a writable folder. ``cache`` must not be inside a bundle (nor inside ``out``,
+    which a rebake swaps away), and must be absent, empty or a farm cache unless ``force``.
+    Returns the cache's claim (:func:`bundle.outputs.claim_folder`) to record."""
+    refuse_inside_bundle(out.parent, "--out", shown=out)
+    if out.exists():
+        if not out.is_dir() or (not is_bundle(out) and any(out.iterdir())):
+            raise FarmError(f"--out {out}: exists and is not a lightloop bundle; refusing to "
+                            "replace it (choose another --out or remove it)")
+        if is_bundle(out) and not force:
+            try:
+                man = json.loads((out / "manifest.json").read_text(encoding="utf-8"))
+            except (OSError, ValueError):
+                man = {}
+            maker = ("lightloop calibrate (its fitted sensor effects would be lost)"
+                     if isinstance(man, dict) and "calibration" in man else
+                     None if isinstance(man, dict) and "farm" in man else "something other than the farm")
+            if maker is not None:
+                raise FarmError(f"--out {out}: is a bundle made by {maker}; refusing to replace "
+                                "it with a bake: choose another --out, or pass --force")
+    ensure_writable_folder(out.parent, "--out", shown=str(out))
+    if cache == out or out in cache.parents:
+        raise FarmError(f"--cache {cache}: is inside --out {out}, which a rebake replaces; put "
+                        "the cache beside the bundle (the default is BUNDLE.farm)")
+    return claim_folder(cache, command="bake", flag="--cache", force=force,
+                        marker=("room.json", "logs"))
+
+
+def _spec_extent(spec: RoomSpec) -> dict[str, Any]:
+    """What ``farm.memory.estimate`` needs, from a room spec."""
+    return {"width_m": spec.size[0], "length_m": spec.size[1], "n_fixtures": len(spec.fixtures),
+            "n_sensors": len(spec.sensors), "n_times": len(spec.times()),
+            "views": [tuple(v.resolution) for v in spec.views]}
+
+
+def _desc_extent(room: dict[str, Any], spec: RoomSpec) -> dict[str, Any]:
+    """The same from a built or scanned room's description (``room.json``)."""
+    lo, hi = room["bounds"]
+    return {"width_m": hi[0] - lo[0], "length_m": hi[1] - lo[1],
+            "n_fixtures": len(room["fixtures"]), "n_sensors": len(room["sensors"]),
+            "n_times": len(spec.times()),
+            "views": [tuple(v.get("resolution", (960, 540))) for v in room.get("views", [])]}
+
+
+def check_memory(source: str, extent: dict[str, Any], q: Quality, workers: int,
+                 max_memory_gb: float | None) -> None:
+    from .memory import check
+
+    check(extent, q, workers, limit_gb=max_memory_gb, source=source)
 
 
 def _bundle_current(out: Path, key: str) -> bool:

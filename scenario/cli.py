@@ -6,6 +6,11 @@
 * ``twin BUNDLE --effects ... --out measured.csv`` writes a synthetic measurement log: the
   room seen through hidden sensor effects (``sensor_models.twin``), open-loop sweeps then
   the paper's testbed controller run (:class:`.testbed.Exp4`) -- docs/sensor_models.md.
+
+Both claim their output paths before any work (``bundle.outputs``: never a file lightloop did
+not write, unless ``--force``; never inside a bundle; a folder that cannot be written is one
+line at the start) and show progress on a terminal (``bundle.progress``; none with
+``--quiet`` or when stderr is not a terminal).
 """
 
 from __future__ import annotations
@@ -14,10 +19,11 @@ import argparse
 import math
 import sys
 
-from ..bundle import load_bundle
+from ..bundle import claim_file, claim_files, load_bundle
+from ..bundle.progress import terminal
 from ..sensor_models.cli import effect_names, load_params
 from ..sensor_models.effects import EffectError
-from ..sensor_models.twin import LogPlan, make_twin
+from ..sensor_models.twin import LogPlan, make_twin, truth_path
 from .spec import load_scenario, run_scenario, write_outputs
 from .testbed import Exp4
 
@@ -39,7 +45,10 @@ def add_commands(subparsers) -> None:
     p.add_argument("--iterations", type=int, metavar="K", help="controller iterations per step")
     p.add_argument("--bundle", metavar="DIR", help="use this room bundle instead of the scenario's")
     p.add_argument("--plant", metavar="DIR", help="measure with this bundle (model mismatch)")
-    p.add_argument("-q", "--quiet", action="store_true", help="print nothing on success")
+    p.add_argument("-q", "--quiet", action="store_true",
+                   help="print nothing on success (and no progress)")
+    p.add_argument("--force", action="store_true",
+                   help="replace output files lightloop did not write (or that were changed)")
     p.set_defaults(func=_simulate)
 
     p = subparsers.add_parser(
@@ -64,15 +73,28 @@ def add_commands(subparsers) -> None:
     p.add_argument("--hold", type=int, default=3, help="samples per held command")
     p.add_argument("--random-steps", type=int, default=80, help="random multi-level commands")
     p.add_argument("--no-controller", action="store_true", help="omit the testbed controller run")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress display")
+    p.add_argument("--force", action="store_true",
+                   help="replace an existing --out (or its .truth.json) that lightloop did not write")
     p.set_defaults(func=_twin)
+
+
+#: the most open-loop rows ``twin`` writes (a 60-fixture room's sweeps are ~2000 rows)
+MAX_LOG_ROWS = 10_000_000
+#: what ``simulate`` writes into its --out folder (scenario.spec.write_outputs)
+SIMULATE_OUTPUTS = ("trace.npz", "summary.json", "trace.csv")
 
 
 def _simulate(args: argparse.Namespace) -> int:
     scn = load_scenario(args.scenario)
     overrides = {"alpha_Uc": args.alpha_Uc, "alpha_Ub": args.alpha_Ub, "alpha_E": args.alpha_E,
                  "iterations": args.iterations, "bundle": args.bundle, "plant": args.plant}
-    trace, summary = run_scenario(scn, {k: v for k, v in overrides.items() if v is not None})
-    out = write_outputs(trace, summary, args.out)
+    claim = claim_files(args.out, SIMULATE_OUTPUTS, command="simulate", force=args.force)
+    with terminal(quiet=args.quiet) as show:
+        trace, summary = run_scenario(scn, {k: v for k, v in overrides.items() if v is not None},
+                                      progress=lambda s, d, n: show(f"simulate {scn.name}: {s}", d, n))
+    with claim:
+        out = write_outputs(trace, summary, args.out)
     if not args.quiet:
         en, cv = summary["energy"], summary["convergence"]
         w = summary["weights"]
@@ -115,9 +137,18 @@ def _twin(args) -> int:
         raise EffectError("--dt must be > 0, --hold >= 1, --random-steps >= 0")
     plan = LogPlan(dt=args.dt, hold=args.hold, n_random=args.random_steps,
                    closed_loop=None if args.no_controller else Exp4())
+    rows = plan.n_open_loop(b.n_fixtures)
+    if rows > MAX_LOG_ROWS:
+        raise EffectError(f"--hold {args.hold} and --random-steps {args.random_steps} make "
+                          f"{rows:.3g} open-loop rows for {b.n_fixtures} fixtures, more than the "
+                          f"plausible {MAX_LOG_ROWS:.0e}; lower them")
+    claim = claim_file(args.out, command="twin", force=args.force,
+                       also=[truth_path(args.out).name], what="the log", example="measured.csv")
     tw = make_twin(b, names, args.seed, noise_std=args.noise, params=load_params(args.params),
                    plan=plan)
-    log, side = tw.write_log(args.out, units=args.units)
+    with terminal(quiet=args.quiet) as show, claim:
+        log, side = tw.write_log(args.out, units=args.units,
+                                 progress=lambda s, d, n: show(f"twin: {s}", d, n))
     print(f"wrote {log} ({len(tw.history['t'])} rows) and {side}")
     print("hidden effects: " + (", ".join(e["name"] for e in tw.truth["effects"]) or "none")
           + f"; noise std {args.noise}")

@@ -87,7 +87,7 @@ def simulate(bundle, *, model=None, setpoint_u=DEFAULT_SETPOINT, y_des=None,
              weights=Weights(0.0, 0.0, 0.0), iterations: int = 30, initial_u=DEFAULT_INITIAL,
              daylight: bool = True, steps=None, step_seconds=None, noise_std: float = 0.0,
              seed=None, plant=None, energy_window=DEFAULT_WINDOW, baseline: Trace | None = None,
-             eta=None, record_iterations: bool = False, accelerate: bool = True
+             eta=None, record_iterations: bool = False, accelerate: bool = True, progress=None
              ) -> tuple[Trace, dict]:
     """Run the feedback controller on ``bundle``; return ``(trace, summary)``.
 
@@ -95,6 +95,7 @@ def simulate(bundle, *, model=None, setpoint_u=DEFAULT_SETPOINT, y_des=None,
     (default: the bundle's ``C``). ``plant``: a Bundle (same ids; its ``C`` and ``D``) or a
     Plant object (then ``daylight`` is the plant's business). ``weights``: :class:`Weights`
     or an (n_steps, 3) schedule. ``baseline``: a Trace to report ``pct_of_baseline`` against.
+    ``progress``: a ``bundle.progress`` callback, told each finished step.
     """
     bundle = _as_bundle(bundle, "bundle")
     N, M = bundle.n_fixtures, bundle.n_sensors
@@ -147,7 +148,7 @@ def simulate(bundle, *, model=None, setpoint_u=DEFAULT_SETPOINT, y_des=None,
                 weights=W, iterations=iterations, u0=_initial(initial_u, N), eta=eta,
                 step_seconds=dt, noise_std=noise_std, seed=seed,
                 record_iterations=record_iterations, power_w=bundle.power_w, times=times,
-                accelerate=accelerate)
+                accelerate=accelerate, progress=progress)
     trace.fixture_ids = bundle.fixture_ids
     trace.sensor_ids = bundle.sensor_ids
 

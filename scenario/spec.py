@@ -350,7 +350,7 @@ def weight_schedule_for(scn: Scenario, weights: Weights, schedule: list[dict],
 
 
 def run_scenario(scn: Scenario, overrides: dict | None = None, *,
-                 _stack: tuple = ()) -> tuple[Trace, dict]:
+                 _stack: tuple = (), progress=None) -> tuple[Trace, dict]:
     """Run a scenario; ``overrides`` (e.g. from the command line) may set ``alpha_Uc``,
     ``alpha_Ub``, ``alpha_E`` (for the whole run: that weight's schedule entries are
     dropped), ``iterations``, ``bundle`` and ``plant`` (paths relative to the cwd). The
@@ -413,7 +413,8 @@ def run_scenario(scn: Scenario, overrides: dict | None = None, *,
         except ScenarioError as e:
             raise _err(scn.path, "energy.baseline", str(e)) from None
         room_ov = {k: ov[k] for k in ("bundle", "plant") if ov.get(k)}
-        baseline, bsum = run_scenario(base_scn, room_ov, _stack=_stack + (here,))
+        baseline, bsum = run_scenario(base_scn, room_ov, _stack=_stack + (here,),
+                                      progress=progress)
         base_info = {"path": str(bp), "name": base_scn.name,
                      "mean_power_w": bsum["energy"]["mean_power_w"]}
     try:
@@ -421,7 +422,7 @@ def run_scenario(scn: Scenario, overrides: dict | None = None, *,
             bundle, model=model, setpoint_u=usp, y_des=y_des, weights=W, iterations=iterations,
             initial_u=scn.initial_u, daylight=scn.daylight, steps=n_steps if not times else len(times),
             step_seconds=None if times else dt, noise_std=scn.noise_std, seed=scn.seed, plant=plant,
-            energy_window=scn.window, baseline=baseline, eta=scn.eta)
+            energy_window=scn.window, baseline=baseline, eta=scn.eta, progress=progress)
     except BundleError as e:
         raise ScenarioError(f"{scn.path}: {e}") from None
     if not all(np.all(np.isfinite(a)) for a in (trace.u, trace.y, trace.J)):

@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from ..bundle import Bundle, UserError, atomic_write_files, load_bundle, save_bundle
+from ..bundle import Bundle, UserError, atomic_write_files, claim_files, load_bundle, save_bundle
 from . import angular as _ang
 from . import diagnosis as D
 from . import effects as E
@@ -349,7 +349,12 @@ def calibrated_bundle(bundle: Bundle, effects: list[dict], *, log_path=None,
 # ---------------------------------------------------------------------------------------
 # outputs
 # ---------------------------------------------------------------------------------------
-def _check_out(out: Path, src: Bundle) -> None:
+#: the files calibrate writes into --out beside its bundle/ (claimed by _check_out)
+CALIBRATE_FILES = ("residuals_before.png", "residuals_after.png", "report.json",
+                   "diagnostics.json", "report.md")
+
+
+def _check_out(out: Path, src: Bundle):
     """Refuse an ``--out`` whose writes would touch the input bundle: the bundle itself, a
     folder inside it, or the folder whose ``bundle/`` the input is (a re-calibration of an
     earlier result into that result's folder would replace its own input)."""
@@ -360,8 +365,7 @@ def _check_out(out: Path, src: Bundle) -> None:
             raise CalibrationError(f"--out {out} would write into the input bundle {src.path} "
                                    "(it writes OUT/bundle and reports there); choose a directory "
                                    "outside it (inputs are never modified)")
-    if Path(out).exists() and not Path(out).is_dir():
-        raise CalibrationError(f"--out {out} exists and is not a directory")
+    return claim_files(out, CALIBRATE_FILES, command="calibrate", force_flag=None)  # bundle.outputs
 
 
 def write_outputs(res: CalibrationResult, out_dir, lg: MeasurementLog, src: Bundle, *,
@@ -372,7 +376,7 @@ def write_outputs(res: CalibrationResult, out_dir, lg: MeasurementLog, src: Bund
     is swapped in and the other files are written as one set (``atomic_write_files``), so a
     failure leaves the previous run's outputs whole rather than half replaced."""
     out = Path(out_dir)
-    _check_out(out, src)
+    claim = _check_out(out, src)
     out.mkdir(parents=True, exist_ok=True)
     bdir = out / "bundle"
     files: dict[str, bytes | str] = {}
@@ -398,6 +402,7 @@ def write_outputs(res: CalibrationResult, out_dir, lg: MeasurementLog, src: Bund
     save_bundle(cal, bdir, lightmaps_from=lm if lm is not None and lm.is_dir() else None)
     res.calibrated_bundle.path = bdir
     atomic_write_files(out, files)
+    claim.record()
     return out
 
 

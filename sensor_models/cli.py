@@ -48,7 +48,11 @@ def load_params(text: str | None) -> dict | None:
         path = Path(text[1:])
         if not path.exists():
             raise FileNotFoundError(f"{path}: no such parameter file (--params @FILE)")
-        src, text = str(path), path.read_text(encoding="utf-8")
+        try:
+            src, text = str(path), path.read_text(encoding="utf-8")
+        except UnicodeDecodeError as e:
+            raise EffectError(f"{path}: not UTF-8 text (byte {e.start}); --params @FILE names a "
+                              "JSON file {effect_name: {param: value}}") from None
     try:
         d = json.loads(text)
     except json.JSONDecodeError as e:

@@ -100,6 +100,14 @@ class Twin(SensorPlant):
         self.seed = seed
         self.plan = plan
         self._rng_schedule = rng_schedule
+        self._progress = None  # a bundle.progress callback while a log is generated
+
+    def measure(self, u, t, step) -> np.ndarray:
+        y = super().measure(u, t, step)
+        if self._progress is not None:
+            total = self.plan.duration(self.model.ctx.N)
+            self._progress("seconds of log", min(int(t), int(total)), int(total))
+        return y
 
     @property
     def truth(self) -> dict[str, Any]:
@@ -110,8 +118,16 @@ class Twin(SensorPlant):
                 "note": "twin-generated log; 'effects' are the hidden truth (light_leak and "
                         "sensor_power are outside the calibration library)"}
 
-    def generate_log(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[str]]:
-        """Run the plan; returns (t, U, Y, phase) of every measurement in time order."""
+    def generate_log(self, progress=None) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[str]]:
+        """Run the plan; returns (t, U, Y, phase) of every measurement in time order.
+        ``progress``: a ``bundle.progress`` callback, told the seconds of log made so far."""
+        self._progress = progress
+        try:
+            return self._generate_log()
+        finally:
+            self._progress = None
+
+    def _generate_log(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[str]]:
         plan = self.plan
         N = self.model.ctx.N
         U, phase = plan.open_loop(N, self._rng_schedule)
@@ -125,9 +141,10 @@ class Twin(SensorPlant):
         t = np.array(self.history["t"])
         return t, np.array(self.history["u"]), np.array(self.history["y"]), phase
 
-    def write_log(self, path: str | Path, *, units: str = "normalized") -> tuple[Path, Path]:
+    def write_log(self, path: str | Path, *, units: str = "normalized",
+                  progress=None) -> tuple[Path, Path]:
         """Generate the log, write it (CSV, with a ``phase`` column) and the truth sidecar."""
-        t, U, Y, phase = self.generate_log()
+        t, U, Y, phase = self.generate_log(progress)
         path = Path(path)
         if path.is_dir():
             raise LogError(f"--out {path}: is a directory; give the log's file name, e.g. "

@@ -10,6 +10,7 @@ from __future__ import annotations
 import sys
 import time
 
+from ...bundle.outputs import claim_folder
 from .cases import CASES, QUALITIES
 
 
@@ -28,6 +29,8 @@ def add_commands(subparsers) -> None:
     p.add_argument("--only", metavar="CASES", default="",
                    help=f"comma-separated subset of: {', '.join(CASES)}")
     p.add_argument("--seed", type=int, default=0, help="Cycles/Radiance sampling seed")
+    p.add_argument("--force", action="store_true",
+                   help="write into an --out folder that holds files lightloop did not write")
     p.set_defaults(func=run)
 
 
@@ -36,13 +39,16 @@ def run(args) -> int:
     from .report import write_report
 
     names = parse_only(args.only)
+    # --out: absent, empty or an earlier validation's folder; writable (checked before the cases run)
+    claim = claim_folder(args.out, command="validate", marker="validation.md", force=args.force)
     t0 = time.perf_counter()
     results = run_cases(names, args.quality, seed=args.seed,
                         progress=lambda s: print(f"validate: {s}", file=sys.stderr, flush=True))
     total = time.perf_counter() - t0
     for r in results:
         print(r.summary())
-    path = write_report(results, args.out, quality=args.quality, total_seconds=total)
+    with claim:
+        path = write_report(results, args.out, quality=args.quality, total_seconds=total)
     ok = all(r.passed for r in results)
     print(f"validate: {'PASS' if ok else 'FAIL'}; report {path}", file=sys.stderr)
     return 0 if ok else 1

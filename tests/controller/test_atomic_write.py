@@ -69,3 +69,23 @@ def test_a_set_is_written_whole_or_not_at_all(tmp_path, monkeypatch):
     with pytest.raises(OutputError, match=r"c\.csv: is a directory"):
         atomic_write_files(tmp_path, {"a.npz": b"newer", "c.csv": "x"})
     assert (tmp_path / "a.npz").read_bytes() == b"old a"
+
+
+@pytest.mark.parametrize("umask", [0o022, 0o002, 0o077])
+def test_bundle_folders_follow_the_umask_like_their_files(tmp_path, umask):
+    """A bundle is staged in a temporary folder and renamed into place: the folder must get
+    the mode ``mkdir`` gives (0777 less the umask), as its files get ``open``'s, not
+    ``mkdtemp``'s 0700 (on a shared farm other accounts could not read the bundle)."""
+    from lightloop.bundle import save_bundle
+    from lightloop.controller.toyroom import make_toy_bundle
+
+    old = os.umask(umask)
+    try:
+        d = save_bundle(make_toy_bundle(2, 2, n_times=2), tmp_path / "b")
+        save_bundle(make_toy_bundle(2, 2, n_times=2), d)  # a rebuild swaps in a new folder
+        (tmp_path / "plain").mkdir()
+    finally:
+        os.umask(old)
+    assert stat.S_IMODE(d.stat().st_mode) == 0o777 & ~umask
+    assert stat.S_IMODE(d.stat().st_mode) == stat.S_IMODE((tmp_path / "plain").stat().st_mode)
+    assert stat.S_IMODE((d / "manifest.json").stat().st_mode) == 0o666 & ~umask

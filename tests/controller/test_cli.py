@@ -61,7 +61,8 @@ def test_simulate_writes_trace_summary_csv(setup, capsys):
     assert len(head) == 2 + 3 * N + 3 * M + 2 and len(rows) == T + 1
     assert rows[1][1] == b.times[0]
     np.testing.assert_allclose([float(x) for x in rows[4][2:2 + 3 * N]], u[3], rtol=1e-9)
-    assert not [p.name for p in out.iterdir() if p.name.startswith(".")]  # no temp files left
+    # no temp files left (the one dot file is the record of what lightloop wrote: bundle.outputs)
+    assert [p.name for p in out.iterdir() if p.name.startswith(".")] == [".lightloop-outputs.json"]
 
 
 def test_user_errors_print_one_line_and_exit_2(setup, capsys):

@@ -54,7 +54,7 @@ def test_twin_then_calibrate(tmp_path, toy32_dir, hash_tree, capsys):
     assert main(["twin", str(toy32_dir), "--out", str(tmp_path)]) == 2
     assert "is a directory; give the log's file name" in capsys.readouterr().err
     assert main(["twin", str(toy32_dir), "--out", str(log / "x.csv")]) == 2
-    assert "cannot write the log there" in capsys.readouterr().err
+    assert "is a file, not a folder" in capsys.readouterr().err
 
 
 def test_twin_params_and_noise_options(tmp_path, toy32_dir, capsys):
