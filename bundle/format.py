@@ -418,10 +418,17 @@ def save_bundle(bundle: Bundle, path: str | os.PathLike, *, lightmaps_from: str 
 
     The new bundle is assembled in a temporary sibling directory and swapped in with a
     rename; an existing bundle at ``path`` is replaced only once the new one is complete.
-    An existing ``lightmaps/`` folder (or ``lightmaps_from``) is carried over.
+    An existing ``lightmaps/`` folder (or ``lightmaps_from``) is carried over. A ``path``
+    that holds something other than a bundle (a folder of the user's) is refused: the swap
+    would delete it.
     """
+    from .outputs import is_bundle
+
     bundle.validate(str(path))
     dest = Path(path)
+    if dest.exists() and not (dest.is_dir() and (is_bundle(dest) or not any(dest.iterdir()))):
+        raise BundleError(f"{dest}: exists and is not a lightloop bundle; refusing to replace it "
+                          "with one (move it away or choose another path; nothing was written)")
     dest.parent.mkdir(parents=True, exist_ok=True)
     tmp = make_staging_dir(dest.parent, dest.name)
     try:

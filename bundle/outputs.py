@@ -145,16 +145,21 @@ class OutputSet:
         self.whole_folder = whole_folder
 
     def record(self) -> None:
-        """Add the files now on disk to the folder's ledger (a set written as one file)."""
-        led = read_ledger(self.folder) or {"format": LEDGER_FORMAT, "note": LEDGER_NOTE, "files": {}}
+        """Add the files now on disk to the folder's ledger (written atomically; left as it
+        is when nothing in it changes, so an unchanged rerun touches nothing)."""
+        old = read_ledger(self.folder)
+        led = json.loads(json.dumps(old)) if old else {"format": LEDGER_FORMAT, "note": LEDGER_NOTE}
         files = led.setdefault("files", {})
         now = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
         for n in self.names:
             digest = sha256_of(self.folder / n)
-            if digest is not None:
+            prev = files.get(n, {})
+            if digest is not None and (prev.get("sha256"), prev.get("command")) != (digest, self.command):
                 files[n] = {"sha256": digest, "command": self.command, "written": now}
-        if self.whole_folder:
+        if self.whole_folder and led.get("folder", {}).get("command") != self.command:
             led["folder"] = {"command": self.command, "written": now}
+        if led == old:
+            return
         try:
             atomic_write_text(self.folder / LEDGER, json.dumps(led, indent=1, sort_keys=True) + "\n")
         except OSError:
@@ -179,8 +184,11 @@ def _fix(force_flag: str | None) -> str:
 
 def claim_files(folder: str | os.PathLike, names: Iterable[str], *, command: str,
                 flag: str = "--out", force: bool = False,
-                force_flag: str | None = "--force", shown: str | None = None) -> OutputSet:
-    """Claim the files ``names`` in ``folder`` for ``command`` (see the module's rules).
+                force_flag: str | None = "--force", shown: str | None = None,
+                bundles: Iterable[str] = ()) -> OutputSet:
+    """Claim the files ``names`` in ``folder`` for ``command`` (see the module's rules);
+    ``bundles`` names sub-folders the command replaces with a bundle (calibrate's
+    ``OUT/bundle``): each must be absent, empty or a bundle, never a folder of other files.
 
     Refuses (:class:`OutputError`, nothing written) a folder in or under a bundle, a folder
     that cannot be written, a directory where a file goes, and, unless ``force``, an existing
@@ -205,6 +213,12 @@ def claim_files(folder: str | os.PathLike, names: Iterable[str], *, command: str
                 "was not written by lightloop"
             raise OutputError(f"{flag}: {p} exists and {why}; refusing to replace it: choose "
                               f"another path, or {_fix(force_flag)} (nothing was written)")
+    for b in bundles:
+        p = d / b
+        if p.exists() and not (p.is_dir() and (is_bundle(p) or not any(p.iterdir()))):
+            raise OutputError(f"{flag}: {p} exists and is not a lightloop bundle; '{command}' "
+                              "would replace it with one: move it away or choose another path "
+                              "(nothing was written)")
     ensure_writable_folder(d, flag, shown)
     return OutputSet(d, names, command, whole_folder=False)
 

@@ -10,8 +10,14 @@ checked -- with errors naming the file, the field and the fix -- before any Blen
 
 Coordinates: the room is the box ``[0, W] x [0, L] x [0, H]`` in metres (x = width,
 y = length, z = up). ``units = "ft"`` at the top of a spec converts every length to metres.
-Walls are named by their outward axis: ``"-x"`` (x = 0), ``"+x"`` (x = W), ``"-y"``, ``"+y"``.
-``site.north_deg`` is the compass bearing (clockwise from true north) of the room's +y axis.
+Walls are named by their outward axis: ``"-x"`` (x = 0), ``"+x"`` (x = W), ``"-y"``, ``"+y"``,
+or, when ``[site]`` gives ``north_deg`` (the compass bearing, clockwise from true north, of
+the room's +y axis), by compass: ``"north"``, ``"east"``, ``"south"``, ``"west"``.
+
+Each table is checked against a declarative schema (``ROOM_SCHEMA``, ``WINDOW_SCHEMA``, ...:
+one ``Field`` per key with its type, range, unit, default and plausibility limit) by the one
+reader of ``bundle/schema.py``; the checks relating keys follow each read. A new key is one
+line in its schema (plus the dataclass field it fills).
 """
 
 from __future__ import annotations

@@ -357,7 +357,8 @@ CALIBRATE_FILES = ("residuals_before.png", "residuals_after.png", "report.json",
 def _check_out(out: Path, src: Bundle):
     """Refuse an ``--out`` whose writes would touch the input bundle: the bundle itself, a
     folder inside it, or the folder whose ``bundle/`` the input is (a re-calibration of an
-    earlier result into that result's folder would replace its own input)."""
+    earlier result into that result's folder would replace its own input); then claim the
+    output files and OUT/bundle (bundle.outputs: none of them a user's file or folder)."""
     if src.path is not None:
         o, s = Path(out).resolve(), Path(src.path).resolve()
         ob = o / "bundle"
@@ -365,7 +366,7 @@ def _check_out(out: Path, src: Bundle):
             raise CalibrationError(f"--out {out} would write into the input bundle {src.path} "
                                    "(it writes OUT/bundle and reports there); choose a directory "
                                    "outside it (inputs are never modified)")
-    return claim_files(out, CALIBRATE_FILES, command="calibrate", force_flag=None)  # bundle.outputs
+    return claim_files(out, CALIBRATE_FILES, command="calibrate", force_flag=None, bundles=["bundle"])
 
 
 def write_outputs(res: CalibrationResult, out_dir, lg: MeasurementLog, src: Bundle, *,

@@ -126,6 +126,8 @@ def ws(tmp_path_factory):
     user.mkdir()
     for name in ("measured.csv", "summary.json", "report.json", "notes.txt"):
         (user / name).write_text(f"the user's own {name}\n")
+    (w / "cal_users" / "bundle").mkdir(parents=True)
+    (w / "cal_users" / "bundle" / "thesis.tex").write_text("the user's\n")
     fake = w / "fake_demo"
     (fake / "runs").mkdir(parents=True)
     (fake / "report").mkdir()
@@ -218,6 +220,7 @@ CASES = [
     ("calibrate-into-bundle", ["calibrate", "--bundle", f"{W}/bundle", "--log", f"{W}/log.csv", "--out", f"{W}/bundle/cal"], "bundle"),
     ("calibrate-unwritable", ["calibrate", "--bundle", f"{W}/bundle", "--log", f"{W}/log.csv", "--out", f"{RO}/c"], "--out"),
     ("calibrate-existing", ["calibrate", "--bundle", f"{W}/bundle", "--log", f"{W}/log.csv", "--out", f"{W}/user"], "report.json"),
+    ("calibrate-users-bundle-folder", ["calibrate", "--bundle", f"{W}/bundle", "--log", f"{W}/log.csv", "--out", f"{W}/cal_users"], "not a lightloop bundle"),
     # validate
     ("validate-only", ["validate", "--out", f"{W}/v", "--only", "nosuch"], "nosuch"),
     ("validate-quality", ["validate", "--out", f"{W}/v", "--quality", "ultra"], "--quality"),

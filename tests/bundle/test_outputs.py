@@ -63,3 +63,20 @@ def test_paths_under_a_file_are_named_before_anything_is_made(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["f"]
     claim_file(tmp_path / "a" / "b" / "x.csv", command="test")  # creatable: nothing made yet
     assert not (tmp_path / "a").exists()
+
+
+def test_an_unchanged_rerun_leaves_the_record_untouched(tmp_path):
+    out = tmp_path / "run"
+    _write(out, ["a.json"], "same")
+    before = (out / LEDGER).stat().st_mtime_ns, (out / LEDGER).read_bytes()
+    _write(out, ["a.json"], "same")
+    with claim_folder(out, command="test"):
+        pass
+    with claim_folder(out, command="test"):  # the folder record is written once
+        pass
+    assert (out / LEDGER).read_bytes() != before[1]
+    after = (out / LEDGER).stat().st_mtime_ns, (out / LEDGER).read_bytes()
+    _write(out, ["a.json"], "same")
+    with claim_folder(out, command="test"):
+        pass
+    assert ((out / LEDGER).stat().st_mtime_ns, (out / LEDGER).read_bytes()) == after

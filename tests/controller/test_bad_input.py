@@ -148,3 +148,19 @@ def test_overflowing_transport_is_refused_on_load_naming_the_array(toy_dir, scal
     with pytest.raises(BundleError, match=r"transport\.npz: field 'C': .* more than the plausible "
                                           r".*re-bake the bundle"):
         load_bundle(toy_dir)
+
+
+def test_saving_a_bundle_never_replaces_a_folder_of_other_files(tmp_path):
+    """``save_bundle`` swaps its new folder in and deletes the old one: a folder that is not
+    a bundle (calibrate --out X where X/bundle is the user's) must be refused, not deleted."""
+    dest = tmp_path / "bundle"
+    dest.mkdir()
+    (dest / "thesis.tex").write_text("years of work")
+    with pytest.raises(BundleError, match="exists and is not a lightloop bundle"):
+        save_bundle(make_toy_bundle(2, 2, n_times=2), dest)
+    assert (dest / "thesis.tex").read_text() == "years of work"
+    (tmp_path / "afile").write_text("x")
+    with pytest.raises(BundleError, match="not a lightloop bundle"):
+        save_bundle(make_toy_bundle(2, 2, n_times=2), tmp_path / "afile")
+    ok = save_bundle(make_toy_bundle(2, 2, n_times=2), tmp_path / "empty_then_bundle")
+    save_bundle(make_toy_bundle(2, 2, n_times=2), ok)  # a bundle is replaced by a bundle
