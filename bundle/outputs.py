@@ -249,12 +249,14 @@ def claim_folder(folder: str | os.PathLike, *, command: str, flag: str = "--out"
     markers = (marker,) if isinstance(marker, str) else tuple(marker)
     refuse_inside_bundle(d, flag)
     if d.is_dir() and not force:
-        ours = bool(read_ledger(d).get("folder")) or any((d / m).exists() for m in markers)
+        led = read_ledger(d)
         try:
-            empty = not any(d.iterdir())
+            names = {p.name for p in d.iterdir()} - {LEDGER}
         except OSError:
-            empty = False
-        if not (ours or empty):
+            names = {""}
+        ours = bool(led.get("folder")) or any((d / m).exists() for m in markers) \
+            or names <= set(led.get("files", {}))  # empty, or only files lightloop wrote
+        if not ours:
             fix = f", or pass {force_flag}" if force_flag else ""
             raise OutputError(f"{flag} {d}: holds files lightloop did not write; refusing to write "
                               f"'{command}' output among them: choose an empty or new folder{fix} "
