@@ -50,7 +50,7 @@ from pathlib import Path
 from typing import Any, Callable, TextIO
 
 from ..bundle import UserError
-from .executors import TASK_FN, OnDone, resolve_fn
+from .executors import TASK_FN, OnDone, lasting_os_error, resolve_fn
 from .lifetime import child_env
 
 # One bpy per process: tasks in one worker process must not overlap (bpy has one global
@@ -58,6 +58,11 @@ from .lifetime import child_env
 _BPY_LOCK = threading.Lock()
 
 LOOPBACK = "127.0.0.1"
+
+
+#: the key of the result a task returns (instead of raising, which Dask would retry) when
+#: the operating system refused one of its writes (executors.lasting_os_error)
+LASTING_FAILURE = "lightloop_lasting_failure"
 
 
 class FarmTaskError(RuntimeError):
@@ -313,10 +318,15 @@ def run_task_in_worker(task: dict[str, Any], *, fn: str = TASK_FN, render_thread
                 print(_header(task, how), end="", flush=True)
                 res = f(task)
     except FarmTaskError as e:
+        if lasting_os_error(e.message):  # returned, not raised: Dask would retry a raise
+            return {LASTING_FAILURE: e.message, "log": log}
         raise FarmTaskError(_bpy_hint(e.message), log) from None
     except BaseException as e:
         _append(log, traceback.format_exc())
-        raise FarmTaskError(_bpy_hint(f"{type(e).__name__}: {e}"), log) from None
+        msg = f"{type(e).__name__}: {e}"
+        if lasting_os_error(msg):
+            return {LASTING_FAILURE: msg, "log": log}
+        raise FarmTaskError(_bpy_hint(msg), log) from None
     w = _dask_worker()
     res = dict(res)
     res.update({"worker": w.address if w is not None else None, "host": socket.gethostname(),
@@ -540,7 +550,11 @@ class DaskExecutor:
         """A finished future -> the runner's outcome dict (small; never images)."""
         if fut.status == "finished":
             try:
-                return {"ok": True, "result": fut.result()}
+                res = fut.result()
+                if isinstance(res, dict) and LASTING_FAILURE in res:
+                    return {"ok": False, "error": res[LASTING_FAILURE], "traceback": "",
+                            "log": task.get("log")}
+                return {"ok": True, "result": res}
             except Exception as e:  # noqa: BLE001 - e.g. the worker holding it just died
                 return {"ok": False, "error": f"result lost: {type(e).__name__}: {e}",
                         "traceback": "", "log": task.get("log")}

@@ -39,6 +39,20 @@ TASK_FN = "lightloop.farm.worker:run_task"
 OnDone = Callable[[dict[str, Any], dict[str, Any]], None]
 
 
+#: operating-system errors that a retry cannot mend (the same write fails the same way)
+_LASTING_OS_ERRORS = ("PermissionError", "IsADirectoryError", "NotADirectoryError",
+                      "FileExistsError")
+_LASTING_ERRNO = ("[Errno 13]", "[Errno 1]", "[Errno 28]", "[Errno 30]", "[Errno 36]",
+                  "[Errno 122]")  # EACCES, EPERM, ENOSPC, EROFS, ENAMETOOLONG, EDQUOT
+
+
+def lasting_os_error(error: str) -> bool:
+    """True when an outcome's ``error`` text is an operating-system refusal that a retry
+    cannot mend (permission denied, a read-only or full disk, a name too long): the runner
+    and Dask do not retry those."""
+    return error.split(":", 1)[0].strip() in _LASTING_OS_ERRORS or any(e in error for e in _LASTING_ERRNO)
+
+
 class WorkerStartError(RuntimeError):
     """Worker processes keep dying before they are ready (e.g. ``--blender`` is not Blender).
 

@@ -35,7 +35,7 @@ from typing import Any, Callable, TextIO
 from ..bundle import UserError
 from ..bundle.outputs import claim_folder, ensure_writable_folder, is_bundle, refuse_inside_bundle
 from ..bundle.progress import clock
-from .executors import TASK_FN, Executor, WorkerStartError, default_executor
+from .executors import TASK_FN, Executor, WorkerStartError, default_executor, lasting_os_error
 from .plan import bundle_key, estimate_seconds, stage1, stage2
 from .quality import Quality, get_quality
 from .roomspec import RoomSpec, load_room
@@ -192,18 +192,10 @@ def run_tasks(tasks: list[dict[str, Any]], executor: Executor, *, retries: int =
     return ran, [(t, last[t["id"]]) for t in final]
 
 
-#: operating-system errors that a retry cannot mend (the same write fails the same way)
-_LASTING_OS_ERRORS = ("PermissionError", "IsADirectoryError", "NotADirectoryError",
-                      "FileExistsError")
-_LASTING_ERRNO = ("[Errno 13]", "[Errno 1]", "[Errno 28]", "[Errno 30]", "[Errno 36]",
-                  "[Errno 122]")  # EACCES, EPERM, ENOSPC, EROFS, ENAMETOOLONG, EDQUOT
-
-
 def os_failure(outcome: dict[str, Any]) -> bool:
     """True when a task failed because the operating system refused a file operation in a
     way that a retry cannot mend (permission denied, read-only or full disk, ...)."""
-    err = str(outcome.get("error") or "")
-    return err.split(":", 1)[0].strip() in _LASTING_OS_ERRORS or any(e in err for e in _LASTING_ERRNO)
+    return lasting_os_error(str(outcome.get("error") or ""))
 
 
 def retryable(outcome: dict[str, Any]) -> bool:

@@ -76,3 +76,17 @@ def test_bake_outputs_are_checked_before_anything(tmp_path):
     fb = save_bundle(farm_b, tmp_path / "baked")
     check_outputs(fb, tmp_path / "baked.farm")  # the farm's own bundle: replaced on a rebake
     assert not (tmp_path / "baked.farm").exists()  # checking makes nothing
+
+
+def test_on_dask_a_refused_write_is_returned_not_raised_so_dask_does_not_retry_it(tmp_path):
+    """Dask retries any task that raises (``--dask-retries``); a refused write comes back as
+    a failed result instead, which the executor reports as failed without a retry."""
+    pytest.importorskip("distributed")
+    from lightloop.farm.dask_executor import LASTING_FAILURE, run_task_in_worker
+
+    ro = _unwritable(tmp_path)
+    t = {"id": "t00", "kind": "selftest", "hash": plan.content_hash({"x": 2}),
+         "outputs": [str(ro / "lightloop-t00.json")], "params": {"value": 1}, "quality": {},
+         "log": str(tmp_path / "t00.log"), "blend": ""}
+    res = run_task_in_worker(t, isolation="thread", render_threads=None)
+    assert "PermissionError" in res[LASTING_FAILURE]
