@@ -238,7 +238,7 @@ LAWS = ("paper", "apg")
 def run(C_hat, y_des, plant, n_steps: int, *, adjacency, e, weights, iterations: int = 30,
         u0=None, eta=None, step_seconds: float = 600.0, noise_std: float = 0.0, seed=None,
         record_iterations: bool = False, power_w=None, times: list[str] | None = None,
-        accelerate: bool = True, law: str = "paper") -> Trace:
+        accelerate: bool = True, law: str = "paper", progress=None) -> Trace:
     """Run the feedback law for ``n_steps`` time steps of ``iterations`` updates each.
 
     ``weights`` is a :class:`Weights` or an (n_steps, 3) per-step schedule; ``eta`` a fixed
@@ -250,6 +250,8 @@ def run(C_hat, y_des, plant, n_steps: int, *, adjacency, e, weights, iterations:
     rounding). ``law``: ``"paper"`` (the paper's projected gradient, the default) or
     ``"apg"`` (accelerated projected gradient with adaptive restart: the same cost, step
     size and sensor reads per step, closer to the optimum after K iterations).
+    ``progress``: a callback ``progress("steps", done, n_steps)`` called after
+    each step (``bundle.progress``).
     """
     if law not in LAWS:
         raise ValueError(f"law must be one of {', '.join(map(repr, LAWS))}, got {law!r}")
@@ -291,11 +293,11 @@ def run(C_hat, y_des, plant, n_steps: int, *, adjacency, e, weights, iterations:
     jumps = 0
     if fast and not record_iterations and (law == "paper" or rng is None):
         U, Y, jumps = _run_linear(C_hat, G0, y_des, plant, n_steps, K, adj, e, W, etas, u, rng,
-                                  noise_std, accelerate, law)
+                                  noise_std, accelerate, law, progress)
     else:
         U, Y, u_it, y_it, t_it = _run_general(C_hat, y_des, plant, n_steps, K, adj, e, W, etas,
                                               u, rng, noise_std, t_sec, dts, record_iterations,
-                                              law)
+                                              law, progress)
 
     terms, J, kkt = end_of_step_metrics(U, Y, y_des, C_hat, adj, e, W, etas)
     pw = U @ (np.asarray(power_w, dtype=float).reshape(-1) if power_w is not None else e)
@@ -317,7 +319,7 @@ def _step_keys(W, etas) -> tuple[np.ndarray, list[tuple[float, float, float]]]:
 
 
 def _run_linear(C_hat, G0, y_des, plant, n_steps, K, adj, e, W, etas, u, rng, noise_std,
-                accelerate, law):
+                accelerate, law, progress=None):
     """Fast path for ``y = C u + d_t``: ``u <- clip(A u - eta lin_t)`` (see module doc)."""
     m3, n3 = C_hat.shape
     N = n3 // 3
@@ -360,6 +362,8 @@ def _run_linear(C_hat, G0, y_des, plant, n_steps, K, adj, e, W, etas, u, rng, no
     y_noise = np.zeros((n_steps, m3)) if rng is not None else None
     idx_list = idx.tolist()
     for t in range(n_steps):
+        if progress is not None:
+            progress("steps", t, n_steps)
         q = idx_list[t]
         A, MkH, H, traj = operators(q)
         if law == "apg":
@@ -396,6 +400,8 @@ def _run_linear(C_hat, G0, y_des, plant, n_steps, K, adj, e, W, etas, u, rng, no
                 continue
         u = _plain_step(_clip(v, 0.0, 1.0), A, cLin[t], K - 1)
         U[t] = u
+    if progress is not None:
+        progress("steps", n_steps, n_steps)
     Y = U @ C.T + Dd
     if y_noise is not None:
         Y += y_noise
@@ -460,7 +466,7 @@ def _apg_step_linear(u, H, A, lin, c, eta, K):
 
 
 def _run_general(C_hat, y_des, plant, n_steps, K, adj, e, W, etas, u, rng, noise_std, t_sec,
-                 dts, record_iterations, law="paper"):
+                 dts, record_iterations, law="paper", progress=None):
     """Any plant: read ``y`` from ``plant.measure`` at every iteration.
 
     ``law="paper"``: ``u <- clip(u - eta g(u, y))``. ``law="apg"``: the accelerated
@@ -524,6 +530,8 @@ def _run_general(C_hat, y_des, plant, n_steps, K, adj, e, W, etas, u, rng, noise
         if z is not None:
             y = y + z[K]
         U[t], Y[t] = u, y
+        if progress is not None:
+            progress("steps", t + 1, n_steps)
     return U, Y, u_it, y_it, t_it
 
 

@@ -88,7 +88,7 @@ def simulate(bundle, *, model=None, setpoint_u=DEFAULT_SETPOINT, y_des=None,
              daylight: bool = True, steps=None, step_seconds=None, noise_std: float = 0.0,
              seed=None, plant=None, energy_window=DEFAULT_WINDOW, baseline: Trace | None = None,
              eta=None, record_iterations: bool = False, accelerate: bool = True,
-             law: str = "paper") -> tuple[Trace, dict]:
+             law: str = "paper", progress=None) -> tuple[Trace, dict]:
     """Run the feedback controller on ``bundle``; return ``(trace, summary)``.
 
     ``model``: a Bundle (same ids) or a (3M, 3N) array for the controller's ``C_hat``
@@ -96,6 +96,7 @@ def simulate(bundle, *, model=None, setpoint_u=DEFAULT_SETPOINT, y_des=None,
     Plant object (then ``daylight`` is the plant's business). ``weights``: :class:`Weights`
     or an (n_steps, 3) schedule. ``baseline``: a Trace to report ``pct_of_baseline`` against.
     ``law``: ``"paper"`` (default) or ``"apg"`` (:func:`.loop.run`).
+    ``progress``: a ``bundle.progress`` callback, told each finished step.
     """
     bundle = _as_bundle(bundle, "bundle")
     N, M = bundle.n_fixtures, bundle.n_sensors
@@ -148,7 +149,7 @@ def simulate(bundle, *, model=None, setpoint_u=DEFAULT_SETPOINT, y_des=None,
                 weights=W, iterations=iterations, u0=_initial(initial_u, N), eta=eta,
                 step_seconds=dt, noise_std=noise_std, seed=seed,
                 record_iterations=record_iterations, power_w=bundle.power_w, times=times,
-                accelerate=accelerate, law=law)
+                accelerate=accelerate, law=law, progress=progress)
     trace.fixture_ids = bundle.fixture_ids
     trace.sensor_ids = bundle.sensor_ids
 

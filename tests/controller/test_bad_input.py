@@ -134,3 +134,33 @@ def test_complex_or_text_transport_and_mistyped_image_entries_are_named(toy_dir)
             load_bundle(toy_dir)
         _edit_manifest(toy_dir, lambda m, key=key: m.pop(key))
     load_bundle(toy_dir)
+
+
+@pytest.mark.parametrize("scale, lux_per_unit", [(1e307, None), (1e307, 1e-300), (1e12, None)])
+def test_overflowing_transport_is_refused_on_load_naming_the_array(toy_dir, scale, lux_per_unit):
+    tp = toy_dir / "transport.npz"
+    with np.load(tp) as z:
+        arr = {k: np.array(z[k]) for k in z.files}
+    arr["C"] = arr["C"] * scale
+    np.savez(tp, **arr)
+    if lux_per_unit is not None:
+        _edit_manifest(toy_dir, lambda m: m["units"].__setitem__("lux_per_unit", lux_per_unit))
+    with pytest.raises(BundleError, match=r"transport\.npz: field 'C': .* more than the plausible "
+                                          r".*re-bake the bundle"):
+        load_bundle(toy_dir)
+
+
+def test_saving_a_bundle_never_replaces_a_folder_of_other_files(tmp_path):
+    """``save_bundle`` swaps its new folder in and deletes the old one: a folder that is not
+    a bundle (calibrate --out X where X/bundle is the user's) must be refused, not deleted."""
+    dest = tmp_path / "bundle"
+    dest.mkdir()
+    (dest / "thesis.tex").write_text("years of work")
+    with pytest.raises(BundleError, match="exists and is not a lightloop bundle"):
+        save_bundle(make_toy_bundle(2, 2, n_times=2), dest)
+    assert (dest / "thesis.tex").read_text() == "years of work"
+    (tmp_path / "afile").write_text("x")
+    with pytest.raises(BundleError, match="not a lightloop bundle"):
+        save_bundle(make_toy_bundle(2, 2, n_times=2), tmp_path / "afile")
+    ok = save_bundle(make_toy_bundle(2, 2, n_times=2), tmp_path / "empty_then_bundle")
+    save_bundle(make_toy_bundle(2, 2, n_times=2), ok)  # a bundle is replaced by a bundle

@@ -16,7 +16,7 @@ from lightloop.serve.law import TickGrid
 from lightloop.serve.testcase import TestCase
 from lightloop.serve.testrun import TestRun
 
-from .conftest import K, write_scenario
+from .conftest import write_scenario
 
 
 def drive(run: TestRun, inputs=lambda state: {}) -> list[dict]:
