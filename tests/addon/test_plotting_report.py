@@ -135,7 +135,7 @@ def test_the_report_prints_the_setpoint_as_entered_not_its_single_precision_valu
     b, s, res = run
     f32 = float(np.float32(0.48))
     assert repr(f32) == "0.47999998927116394"
-    s32 = dataclasses.replace(s, setpoint=(f32, f32, f32))
-    report.write_report(tmp_path / "rep", b, res, s32, preset_key="EXP1E", plot_fixtures=["F01"])
+    s32 = dataclasses.replace(s, setpoint_u=(f32, f32, f32))
+    report.write_report(tmp_path / "rep", b, res, s32, preset_key="exp1e-0.001", plot_fixtures=["F01"])
     md = (tmp_path / "rep" / "report.md").read_text()
     assert "u_sp = [0.48, 0.48, 0.48]" in md and "0.4799999" not in md
