@@ -195,7 +195,7 @@ class Daylight:
     dust_density: float = 1.0
     ozone_density: float = 1.0
     # luminous efficacy of the direct beam: None -> Perez et al. (1990) per time
-    # (farm/efficacy.py); a number fixes it (lm/W)
+    # (climate/efficacy.py); a number fixes it (lm/W)
     beam_efficacy_lm_per_w: float | None = None
     precipitable_water_cm: float = 1.0  # Solis clear sky and Perez efficacies
     ground_reflectance: float = 0.2  # the diffuse ground outside the windows

@@ -19,7 +19,7 @@ Conventions (``docs/farm.md``, "Daylight"):
   elevation and the precipitable water ``W`` (``daylight.precipitable_water_cm``, default
   1 cm, Solis' own default).
 * Sun lamp strength (Blender W/m^2, 1 W = 683 lm) = ``DNI K_b / 683`` with ``K_b`` the
-  direct-beam luminous efficacy of Perez et al. (1990) (``farm/efficacy.py``), or the fixed
+  direct-beam luminous efficacy of Perez et al. (1990) (``climate/efficacy.py``), or the fixed
   ``daylight.beam_efficacy_lm_per_w`` when a spec gives one.
 * Sky magnitude: the World Background strength ``k_sky = (K_d DHI / 683) / E_N(e)`` makes
   the Nishita sky's horizontal illuminance from the upper hemisphere equal Perez's diffuse
@@ -38,6 +38,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from ..climate.solar import nishita_angles, solar_position, sun_lamp_euler, sun_vector
 from .photometry import LM_PER_W
 
 SUN_ANGLE_DEG = 0.526  # mean angular diameter of the sun
@@ -73,99 +74,17 @@ class SunState:
         return asdict(self)
 
 
-# ---------------------------------------------------------------------------------------
-# solar position
-# ---------------------------------------------------------------------------------------
-def solar_position(times: Sequence[_dt.datetime], latitude: float, longitude: float,
-                   altitude_m: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(azimuth_deg, apparent_elevation_deg, elevation_deg) by NREL SPA (pvlib).
-
-    ``times`` must be timezone-aware.
-    """
-    import pandas as pd
-    import pvlib
-
-    if len(times) == 0:
-        z = np.zeros(0)
-        return z, z, z
-    for t in times:
-        if t.tzinfo is None:
-            raise ValueError(f"time {t!r} has no time zone; use an aware datetime")
-    idx = pd.DatetimeIndex([pd.Timestamp(t).tz_convert("UTC") for t in times])
-    sp = pvlib.solarposition.spa_python(idx, latitude, longitude, altitude=altitude_m)
-    return (sp["azimuth"].to_numpy(float), sp["apparent_elevation"].to_numpy(float),
-            sp["elevation"].to_numpy(float))
-
-
-def noaa_position(times: Sequence[_dt.datetime], latitude: float, longitude: float
-                  ) -> tuple[np.ndarray, np.ndarray]:
-    """(azimuth_deg, elevation_deg without refraction) by the NOAA solar calculator.
-
-    An independent implementation (Meeus' low-precision formulae as used by NOAA's
-    spreadsheet, ~0.01 deg for 1800-2100), used to cross-check our SPA use in tests.
-    """
-    az, el = [], []
-    for t in times:
-        tu = t.astimezone(_dt.timezone.utc)
-        jd = (tu - _dt.datetime(2000, 1, 1, 12, tzinfo=_dt.timezone.utc)).total_seconds() / 86400.0 + 2451545.0
-        jc = (jd - 2451545.0) / 36525.0
-        l0 = (280.46646 + jc * (36000.76983 + jc * 0.0003032)) % 360.0
-        m = 357.52911 + jc * (35999.05029 - 0.0001537 * jc)
-        ecc = 0.016708634 - jc * (0.000042037 + 0.0000001267 * jc)
-        mr = math.radians(m)
-        c = (math.sin(mr) * (1.914602 - jc * (0.004817 + 0.000014 * jc))
-             + math.sin(2 * mr) * (0.019993 - 0.000101 * jc) + math.sin(3 * mr) * 0.000289)
-        true_long = l0 + c
-        omega = 125.04 - 1934.136 * jc
-        app_long = true_long - 0.00569 - 0.00478 * math.sin(math.radians(omega))
-        eps0 = 23 + (26 + (21.448 - jc * (46.815 + jc * (0.00059 - jc * 0.001813))) / 60) / 60
-        eps = eps0 + 0.00256 * math.cos(math.radians(omega))
-        decl = math.degrees(math.asin(math.sin(math.radians(eps)) * math.sin(math.radians(app_long))))
-        y = math.tan(math.radians(eps / 2)) ** 2
-        l0r = math.radians(l0)
-        eot = 4 * math.degrees(y * math.sin(2 * l0r) - 2 * ecc * math.sin(mr)
-                               + 4 * ecc * y * math.sin(mr) * math.cos(2 * l0r)
-                               - 0.5 * y * y * math.sin(4 * l0r) - 1.25 * ecc * ecc * math.sin(2 * mr))
-        minutes = tu.hour * 60 + tu.minute + tu.second / 60 + tu.microsecond / 6e7
-        tst = (minutes + eot + 4 * longitude) % 1440
-        ha = tst / 4 - 180 if tst / 4 >= 0 else tst / 4 + 180
-        lat, dr, har = math.radians(latitude), math.radians(decl), math.radians(ha)
-        cosz = math.sin(lat) * math.sin(dr) + math.cos(lat) * math.cos(dr) * math.cos(har)
-        zen = math.degrees(math.acos(max(-1.0, min(1.0, cosz))))
-        # azimuth clockwise from north
-        denom = math.cos(lat) * math.sin(math.radians(zen))
-        if abs(denom) < 1e-12:
-            a = 0.0
-        else:
-            ca = (math.sin(lat) * math.cos(math.radians(zen)) - math.sin(dr)) / denom
-            a = math.degrees(math.acos(max(-1.0, min(1.0, ca))))
-            a = (a + 180) % 360 if ha > 0 else (540 - a) % 360
-        az.append(a)
-        el.append(90 - zen)
-    return np.array(az), np.array(el)
-
-
-# ---------------------------------------------------------------------------------------
-# room frame and Blender settings
-# ---------------------------------------------------------------------------------------
-def sun_vector(azimuth_deg: float, elevation_deg: float, north_deg: float = 0.0) -> np.ndarray:
-    """Unit vector towards the sun in the room frame (see module docstring)."""
-    a = math.radians(azimuth_deg - north_deg)
-    e = math.radians(elevation_deg)
-    return np.array([math.sin(a) * math.cos(e), math.cos(a) * math.cos(e), math.sin(e)])
-
-
-def sun_lamp_euler(room_azimuth_deg: float, elevation_deg: float) -> tuple[float, float, float]:
-    """XYZ Euler angles (rad) of a Blender Sun lamp shining from the sun towards the room."""
-    return (math.radians(elevation_deg) - math.pi / 2, 0.0, -math.radians(room_azimuth_deg))
+# Solar position and the room frame live in climate/solar.py (one implementation; its
+# default method is SPA, what the farm bakes with); the names above are re-exported here
+# because the validation suite and the bpy layer reach them through farm.sun.
 
 
 def sky_settings(state: SunState, daylight: Any | None = None, altitude_m: float = 0.0) -> dict[str, Any]:
     """Nishita sky-node settings for one time; the sky's own sun disc is off (no double
     count). The Background strength is separate (``state.sky_strength``)."""
+    elevation, rotation = nishita_angles(state.room_azimuth_deg, state.elevation_deg)
     return {"sky_type": "NISHITA", "sun_disc": False,
-            "sun_elevation": math.radians(state.elevation_deg),
-            "sun_rotation": math.radians(state.room_azimuth_deg) % (2 * math.pi),
+            "sun_elevation": elevation, "sun_rotation": rotation,
             "sun_size": math.radians(SUN_ANGLE_DEG), **nishita_key(daylight, altitude_m)}
 
 
@@ -202,7 +121,7 @@ def sun_strength(apparent_elevation_deg: np.ndarray | float,
                  day_of_year: int = 172) -> np.ndarray:
     """Sun lamp strength (Blender W/m^2 = direct normal illuminance / 683 lm/W): Perez's
     beam efficacy unless a fixed ``beam_efficacy_lm_per_w`` is given."""
-    from .efficacy import perez_efficacy
+    from ..climate.efficacy import perez_efficacy
 
     el = np.atleast_1d(np.asarray(apparent_elevation_deg, dtype=float))
     dni, dhi = clear_sky(el, precipitable_water_cm)
@@ -309,7 +228,7 @@ def sun_states(times: Sequence[_dt.datetime], site: Any, daylight: Any | None = 
     Sun strength from Solis DNI and Perez's beam efficacy (or the spec's fixed one); the
     sky's target ``E_d = K_d DHI``; with a ``nishita`` table (for this ``daylight``'s
     densities and the site's altitude) also ``sky_strength``."""
-    from .efficacy import perez_efficacy
+    from ..climate.efficacy import perez_efficacy
 
     altitude = getattr(site, "altitude_m", 0.0) or 0.0
     az, app_el, _ = solar_position(times, site.latitude, site.longitude, altitude)

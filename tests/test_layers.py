@@ -19,12 +19,13 @@ ROOT = Path(__file__).resolve().parents[1]
 #: package -> the packages of ours it may import ("" is the root package: ``__version__``)
 ALLOWED: dict[str, set[str]] = {
     "bundle": set(),
+    "climate": {"bundle"},
     "controller": {"bundle"},
     "sensor_models": {"bundle"},
-    "scenario": {"bundle", "controller", "sensor_models"},
-    "farm": {"", "bundle"},
-    "addon": {"", "bundle", "controller", "sensor_models", "scenario", "farm"},
-    "demo": {"", "bundle", "controller", "sensor_models", "scenario", "farm"},
+    "scenario": {"bundle", "climate", "controller", "sensor_models"},
+    "farm": {"", "bundle", "climate"},
+    "addon": {"", "bundle", "climate", "controller", "sensor_models", "scenario", "farm"},
+    "demo": {"", "bundle", "climate", "controller", "sensor_models", "scenario", "farm"},
 }
 #: the only packages that may import bpy
 BPY_PACKAGES = {"addon", "farm"}
@@ -105,6 +106,7 @@ def test_no_package_imports_one_above_it():
 
 @pytest.mark.parametrize("where, line, why", [
     ("bundle/format.py", "from ..controller import core", "'bundle' imports 'controller'"),
+    ("climate/solar.py", "from ..farm import sun", "'climate' imports 'farm'"),
     ("controller/core.py", "from ..sensor_models import effects", "'controller' imports 'sensor_models'"),
     ("sensor_models/model.py", "    from ..controller.loop import run", "'sensor_models' imports 'controller'"),
     ("farm/plan.py", "import lightloop.controller.core", "'farm' imports 'controller'"),

@@ -334,7 +334,7 @@ def run(quality: str = "draft", seed: int = 0) -> CaseResult:
                 res.rows.append(Row(f"{hh} same, transparent bounces 0 (glazing blocks the sun)",
                                     val, ref_g, float("nan"), "lux", mode="info",
                                     ref_name="tau 683 S sin(el)", tol_how="reported"))
-        # the farm's beam efficacy (Perez 1990, farm/efficacy.py) against gendaylit's
+        # the farm's beam efficacy (Perez 1990, climate/efficacy.py) against gendaylit's
         tol, how = tolerance(quality, final=TOL_GENDAYLIT, sigma=0.0, allowance=TOL_GENDAYLIT)
         res.rows.append(Row(f"{hh} direct normal illuminance: farm (K_b {e_n / dni:.2f} lm/W) "
                             f"/ gendaylit (K_b {k_b:.2f} lm/W)", e_n, k_b * dni, tol, "lux",

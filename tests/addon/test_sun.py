@@ -1,7 +1,7 @@
-"""The add-on's solar position (NOAA) against pvlib's SPA, and the Blender angle conventions."""
+"""The add-on's sun per bundle time (climate.solar underneath) and the Blender angle conventions."""
 
-import datetime as dt
 import math
+import sys
 
 import numpy as np
 import pytest
@@ -9,41 +9,23 @@ import pytest
 from lightloop.addon import sun
 
 
-def _cases():
-    # the paper's site and day, plus other latitudes/seasons
-    yield 42.7284, -73.6918, dt.datetime(2013, 6, 1, tzinfo=dt.timezone(dt.timedelta(hours=-4)))
-    yield -33.9, 18.4, dt.datetime(2021, 12, 21, tzinfo=dt.timezone.utc)
-    yield 64.1, -21.9, dt.datetime(2030, 3, 20, tzinfo=dt.timezone.utc)
+def test_track_without_pvlib_is_the_noaa_method(monkeypatch):
+    """A plain Blender has no pvlib: track() then takes climate.solar's NOAA method; its
+    positions agree with the SPA path (what the farm baked with) within 0.05 deg."""
+    from lightloop.controller.toyroom import make_toy_bundle
 
-
-@pytest.mark.parametrize("lat,lon,day", list(_cases()))
-def test_noaa_matches_pvlib_spa(lat, lon, day):
-    pd = pytest.importorskip("pandas")
-    pvlib = pytest.importorskip("pvlib")
-    times = [day + dt.timedelta(minutes=20 * i) for i in range(72)]
-    idx = pd.DatetimeIndex([pd.Timestamp(t).tz_convert("UTC") for t in times])
-    ref = pvlib.solarposition.spa_python(idx, lat, lon)
-    for t, (az, el) in zip(times, zip(ref["azimuth"], ref["elevation"])):
-        if el < -5:
-            continue
-        p = sun.solar_position(t, lat, lon)
-        assert p.elevation_deg == pytest.approx(el, abs=0.02)
-        # azimuth error scaled by cos(el): the angle on the sky
-        daz = (p.azimuth_deg - az + 180) % 360 - 180
-        assert abs(daz) * math.cos(math.radians(el)) < 0.02
-
-
-def test_refraction_matches_pvlib_apparent_elevation():
-    pd = pytest.importorskip("pandas")
-    pvlib = pytest.importorskip("pvlib")
-    day = dt.datetime(2013, 6, 1, tzinfo=dt.timezone(dt.timedelta(hours=-4)))
-    times = [day + dt.timedelta(minutes=10 * i) for i in range(144)]
-    idx = pd.DatetimeIndex([pd.Timestamp(t).tz_convert("UTC") for t in times])
-    ref = pvlib.solarposition.spa_python(idx, 42.7284, -73.6918)
-    for t, el, app in zip(times, ref["elevation"], ref["apparent_elevation"]):
-        if el > 2:   # pvlib and NOAA refraction models differ near the horizon
-            e = sun.solar_position(t, 42.7284, -73.6918).elevation_deg
-            assert e + sun.refraction_deg(e) == pytest.approx(app, abs=0.03)
+    b = make_toy_bundle(2, 1, n_times=24, floor_res=10)
+    spa = sun.track(b)
+    monkeypatch.setitem(sys.modules, "lightloop.farm.sun", None)   # the import now fails
+    noaa = sun.track(b)
+    assert len(noaa) == len(spa) == 24
+    for p, q in zip(spa, noaa):
+        if p.elevation_deg > 2:
+            assert q.elevation_deg == pytest.approx(p.elevation_deg, abs=0.05)
+            daz = (q.azimuth_deg - p.azimuth_deg + 180) % 360 - 180
+            assert abs(daz) * math.cos(math.radians(p.elevation_deg)) < 0.05
+        assert q.up == p.up or abs(p.elevation_deg) < 0.1
+    assert all(q.strength == sun.fallback_strength(q.elevation_deg) for q in noaa)
 
 
 @pytest.mark.parametrize("az,el,north", [(0, 30, 0), (90, 10, 0), (200, 60, 25), (300, 5, -40)])

@@ -1,4 +1,5 @@
-"""Solar position against pvlib and an independent NOAA implementation; conventions (pure)."""
+"""farm/sun.py: the clear-sky sun and sky per time (the solar position itself is
+climate/solar.py's, tested in tests/climate/test_solar.py)."""
 
 import datetime as dt
 import math
@@ -12,64 +13,12 @@ import pytest
 from lightloop.farm import sun
 from lightloop.farm.roomspec import Daylight, Site, load_room
 
-SITES = [(42.7284, -73.6918, "America/New_York"),  # Troy, NY
-         (69.65, 18.96, "Europe/Oslo"),  # Tromso (midnight sun / polar night)
-         (-33.87, 151.21, "Australia/Sydney"),
-         (1.35, 103.82, "Asia/Singapore")]
 
+def test_the_farm_uses_the_one_solar_position():
+    from lightloop.climate import solar
 
-def year_times(tz, n=73):
-    z = zoneinfo.ZoneInfo(tz)
-    t0 = dt.datetime(2013, 1, 1, 0, 17, tzinfo=z)
-    return [t0 + dt.timedelta(hours=5 * k + 0.37 * k) for k in range(n * 24 // 5)]
-
-
-@pytest.mark.parametrize("lat, lon, tz", SITES)
-def test_solar_position_matches_pvlib_within_0_01_deg(lat, lon, tz):
-    times = year_times(tz)
-    az, app_el, el = sun.solar_position(times, lat, lon)
-    idx = pd.DatetimeIndex(times)
-    ref = pvlib.solarposition.get_solarposition(idx, lat, lon, method="nrel_numpy")
-    up = ref["apparent_elevation"].to_numpy() > -5
-    d_az = (az - ref["azimuth"].to_numpy() + 180) % 360 - 180
-    assert np.max(np.abs(d_az[up])) < 0.01
-    assert np.max(np.abs(app_el - ref["apparent_elevation"].to_numpy())) < 0.01
-    assert np.max(np.abs(el - ref["elevation"].to_numpy())) < 0.01
-
-
-@pytest.mark.parametrize("lat, lon, tz", SITES)
-def test_spa_against_independent_noaa(lat, lon, tz):
-    # NOAA's calculator claims ~0.0167 deg for 1800-2100; we allow 0.05 deg (azimuth only
-    # where the sun is more than 2 deg from the zenith, where azimuth is well defined)
-    times = year_times(tz)
-    az, _, el = sun.solar_position(times, lat, lon)
-    naz, nel = sun.noaa_position(times, lat, lon)
-    assert np.max(np.abs(el - nel)) < 0.05
-    ok = (el > -10) & (el < 88)
-    d_az = (az - naz + 180) % 360 - 180
-    assert np.max(np.abs(d_az[ok])) < 0.05
-
-
-def test_room_frame_conventions():
-    # due east on the horizon -> +x with north_deg 0; north_deg rotates the room
-    assert sun.sun_vector(90, 0, 0) == pytest.approx([1, 0, 0], abs=1e-12)
-    assert sun.sun_vector(0, 0, 0) == pytest.approx([0, 1, 0], abs=1e-12)
-    assert sun.sun_vector(90, 0, 90) == pytest.approx([0, 1, 0], abs=1e-12)
-    assert sun.sun_vector(123, 90, 0) == pytest.approx([0, 0, 1], abs=1e-12)
-    v = sun.sun_vector(200, 35, 17)
-    assert np.linalg.norm(v) == pytest.approx(1)
-    assert math.degrees(math.asin(v[2])) == pytest.approx(35)
-
-
-def test_sun_lamp_euler_points_minus_z_at_the_room():
-    # rotate -Z by the Euler angles (XYZ) with plain numpy; it must equal -sun_vector
-    for az, el in [(30, 60), (250, 10), (90, 45), (0, 89)]:
-        rx, ry, rz = sun.sun_lamp_euler(az, el)
-        Rx = np.array([[1, 0, 0], [0, math.cos(rx), -math.sin(rx)], [0, math.sin(rx), math.cos(rx)]])
-        Rz = np.array([[math.cos(rz), -math.sin(rz), 0], [math.sin(rz), math.cos(rz), 0], [0, 0, 1]])
-        assert ry == 0
-        d = Rz @ Rx @ np.array([0, 0, -1.0])
-        assert d == pytest.approx(-sun.sun_vector(az, el, 0), abs=1e-12)
+    assert sun.solar_position is solar.solar_position      # SPA by default
+    assert sun.sun_vector is solar.sun_vector and sun.sun_lamp_euler is solar.sun_lamp_euler
 
 
 def test_night_has_no_sun_and_day_has_clear_sky_strength():
@@ -111,7 +60,7 @@ def test_fixed_beam_efficacy_overrides_perez():
 
 
 def test_precipitable_water_reaches_solis_and_perez():
-    from lightloop.farm.efficacy import perez_efficacy
+    from lightloop.climate.efficacy import perez_efficacy
 
     site = Site(42.7284, -73.6918, "America/New_York")
     t = [dt.datetime(2013, 6, 1, 9, tzinfo=zoneinfo.ZoneInfo(site.timezone))]

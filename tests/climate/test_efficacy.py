@@ -1,4 +1,4 @@
-"""Perez et al. (1990) luminous efficacy (farm/efficacy.py): hand-computed cases from the
+"""Perez et al. (1990) luminous efficacy (climate/efficacy.py): hand-computed cases from the
 paper's Table 4, the sky parameters against pvlib, and the whole model against Radiance's
 ``gendaylit`` (an independent implementation of the same model). Pure (no bpy)."""
 
@@ -8,7 +8,7 @@ import subprocess
 import numpy as np
 import pytest
 
-from lightloop.farm import efficacy as E
+from lightloop.climate import efficacy as E
 
 
 # ---------------------------------------------------------------------------------------

@@ -1,11 +1,14 @@
 """Luminous efficacy of the direct beam and of the sky: the Perez et al. (1990) model.
 
-Pure NumPy (no bpy, no pvlib). Reference: R. Perez, P. Ineichen, R. Seals, J. Michalsky,
+Pure NumPy (no bpy, no pvlib); shared by the farm's clear sky and the all-weather sky of
+``climate/perez.py``. Reference: R. Perez, P. Ineichen, R. Seals, J. Michalsky,
 R. Stewart, "Modeling daylight availability and irradiance components from direct and
 global irradiance", Solar Energy 44(5), 271-289 (1990), Table 4 (the coefficient tables
-below) and eqs. (1)-(2) for the sky parameters. The farm converts pvlib's simplified Solis
+below), eqs. (1)-(2) for the sky parameters and eq. (3) for the precipitable water from the
+dew point. The farm converts pvlib's simplified Solis
 clear sky (DNI, DHI) to illuminance with it: ``E_n = K_b DNI`` for the Sun lamp and
-``E_d = K_d DHI`` for the Nishita sky's magnitude (``farm/sun.py``; ``docs/farm.md``).
+``E_d = K_d DHI`` for the Nishita sky's magnitude (``farm/sun.py``; ``docs/farm.md``); a weather file's hours get the same conversion in
+``climate/perez.py`` (``docs/climate.md``).
 
 Symbols (as in the paper and ``docs/farm.md``):
 
@@ -15,14 +18,15 @@ Symbols (as in the paper and ``docs/farm.md``):
   eccentricity factor ``E0`` for the day of the year;
 * sky clearness ``epsilon = ((DHI + DNI)/DHI + 1.041 Z^3) / (1 + 1.041 Z^3)``;
 * sky brightness ``Delta = DHI m / I0``;
-* ``W``: atmospheric precipitable water, cm;
+* ``W``: atmospheric precipitable water, cm; from the surface dew point ``T_d`` (deg C)
+  ``W = exp(0.07 T_d - 0.075)`` (the paper's eq. 3; gendaymtx's ``CalcPrecipWater``);
 * bin ``i`` of ``epsilon`` (8 bins, edges :data:`EPSILON_EDGES`, the last open-ended);
 * direct beam ``K_b = max(0, a_i + b_i W + c_i exp(5.73 Z - 5) + d_i Delta)`` lm/W;
 * sky diffuse ``K_d = a_i + b_i W + c_i cos Z + d_i ln(Delta)`` lm/W.
 
 The model is piecewise in ``epsilon``: the efficacies step where ``epsilon`` crosses a bin
 edge (by a few lm/W). Radiance's ``gendaylit`` implements the same model (with ``W = 2`` cm
-and day 150 in its ``-ang`` mode); ``tests/farm/test_efficacy.py`` compares the two.
+and day 150 in its ``-ang`` mode); ``tests/climate/test_efficacy.py`` compares the two.
 """
 
 from __future__ import annotations
@@ -50,6 +54,12 @@ DIFFUSE_COEFFS = {
     "c": (12.00, 0.59, -5.53, -13.95, -22.75, -36.15, -53.24, -45.27),
     "d": (-8.91, -3.95, -8.77, -13.90, -23.74, -28.83, -14.03, -7.98),
 }
+
+
+def precipitable_water_cm(dew_point_c: np.ndarray | float) -> np.ndarray:
+    """Atmospheric precipitable water ``W = exp(0.07 T_d - 0.075)`` cm from the surface dew
+    point ``T_d`` (deg C), Perez et al. (1990) eq. (3)."""
+    return np.exp(0.07 * np.asarray(dew_point_c, dtype=float) - 0.075)
 
 
 def eccentricity_factor(day_of_year: np.ndarray | float) -> np.ndarray:
@@ -163,6 +173,7 @@ def day_of_year(iso_time: str) -> int:
 
 
 __all__ = ["SOLAR_CONSTANT_W_M2", "EPSILON_EDGES", "BEAM_COEFFS", "DIFFUSE_COEFFS",
+           "precipitable_water_cm",
            "eccentricity_factor", "extraterrestrial_irradiance", "air_mass_kasten1966",
            "sky_clearness", "sky_brightness", "clearness_bin", "beam_efficacy",
            "diffuse_efficacy", "PerezEfficacy", "perez_efficacy", "day_of_year"]
