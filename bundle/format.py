@@ -31,10 +31,14 @@ from typing import Any
 import numpy as np
 
 from .atomic import swap_in_dir
+from .daylight import DaylightCoefficients, coefficients_from, validate_coefficients
+from .daylight import MANIFEST_KEYS as _DAYLIGHT_KEYS
 from .errors import UserError
 
 FORMAT = "lightloop-bundle"
-VERSION = 1
+VERSION = 2
+#: versions this lightloop reads (1: without daylight coefficients, docs/bundle.md)
+READABLE_VERSIONS = (1, 2)
 CHANNELS = ("r", "g", "b")
 MANIFEST = "manifest.json"
 TRANSPORT = "transport.npz"
@@ -97,6 +101,7 @@ class Bundle:
     angle_edges_deg: np.ndarray | None = None
     extra: dict[str, Any] = field(default_factory=dict)  # other manifest keys, kept verbatim
     path: Path | None = None
+    daylight: DaylightCoefficients | None = None  # version 2: sky/sun-patch coefficients
 
     # ---- sizes and ids -------------------------------------------------------------
     @property
@@ -168,6 +173,8 @@ class Bundle:
         }
         if self.site is not None:
             m["site"] = dict(self.site)
+        if self.daylight is not None:
+            m.update(self.daylight.manifest())
         for k, v in self.extra.items():
             m.setdefault(k, v)
         return m
@@ -179,6 +186,8 @@ class Bundle:
             a["angle_edges_deg"] = np.asarray(self.angle_edges_deg, dtype=np.float64)
             if self.D_by_angle is not None:
                 a["D_by_angle"] = np.asarray(self.D_by_angle, dtype=np.float64)
+        if self.daylight is not None:
+            a.update(self.daylight.arrays())
         return a
 
     def validate(self, where: str = "bundle") -> "Bundle":
@@ -226,8 +235,9 @@ def _validate(man: dict[str, Any], arr: dict[str, np.ndarray], where: str) -> No
     tf = f"{where}/{TRANSPORT}"
     if man.get("format") != FORMAT:
         raise _err(mf, "format", f"expected {FORMAT!r}, got {man.get('format')!r}")
-    if man.get("version") != VERSION:
-        raise _err(mf, "version", f"this lightloop reads version {VERSION}, got "
+    if man.get("version") not in READABLE_VERSIONS or isinstance(man.get("version"), bool):
+        raise _err(mf, "version", f"this lightloop reads versions "
+                   f"{', '.join(map(str, READABLE_VERSIONS))}, got "
                    f"{man.get('version')!r}; re-bake the bundle or upgrade lightloop")
     if list(man.get("channels", [])) != list(CHANNELS):
         raise _err(mf, "channels", f"expected {list(CHANNELS)}, got {man.get('channels')!r}")
@@ -350,6 +360,9 @@ def _validate(man: dict[str, Any], arr: dict[str, np.ndarray], where: str) -> No
             bad = np.argwhere(a < 0)[0].tolist()
             raise _err(tf, name, f"negative light ({a[tuple(bad)]:.3g}) at index {bad}; "
                        "light transport is non-negative")
+    validate_coefficients(
+        man, arr, M, N, man["version"],
+        lambda fld, msg: _err(tf, fld[4:], msg) if fld.startswith("npz:") else _err(mf, fld, msg))
     if arr["C"].size and not np.any(arr["C"] > 0):
         raise _err(tf, "C", "all zero: no fixture reaches any sensor; check the fixtures' power "
                    "and the sensors' placement, then re-bake")
@@ -406,7 +419,7 @@ def load_bundle(path: str | os.PathLike) -> Bundle:
                              if k not in ("id", "position", "direction", "model")})
                for s in man["sensors"]]
     known = {"format", "version", "room", "channels", "fixtures", "sensors", "adjacency",
-             "times", "site", "units"}
+             "times", "site", "units", *_DAYLIGHT_KEYS}
     return Bundle(
         room=man["room"], fixtures=fixtures, sensors=sensors,
         adjacency=[(str(a), str(b)) for a, b in man["adjacency"]],
@@ -415,6 +428,7 @@ def load_bundle(path: str | os.PathLike) -> Bundle:
         C_by_angle=arr.get("C_by_angle"), D_by_angle=arr.get("D_by_angle"),
         angle_edges_deg=arr.get("angle_edges_deg"),
         extra={k: v for k, v in man.items() if k not in known}, path=p,
+        daylight=coefficients_from(man, arr),
     )
 
 
