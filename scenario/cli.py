@@ -3,6 +3,8 @@
 * ``simulate SCENARIO.toml --out DIR`` runs one controller experiment and writes
   ``DIR/trace.npz``, ``DIR/summary.json`` and ``DIR/trace.csv`` (docs/controller.md); flags
   override the scenario's weights and iterations.
+* ``annual SCENARIO.toml --out DIR`` runs the scenario over a year of weather
+  (``scenario/annual.py``, docs/climate.md).
 * ``twin BUNDLE --effects ... --out measured.csv`` writes a synthetic measurement log: the
   room seen through hidden sensor effects (``sensor_models.twin``), open-loop sweeps then
   the paper's testbed controller run (:class:`.testbed.Exp4`) -- docs/sensor_models.md.
@@ -66,6 +68,22 @@ def add_commands(subparsers) -> None:
     p.add_argument("--no-controller", action="store_true", help="omit the testbed controller run")
     p.set_defaults(func=_twin)
 
+    p = subparsers.add_parser(
+        "annual", help="run the controller and two reference strategies over a year of weather",
+        description="A year in the room: the bundle's daylight coefficients under every hour of a "
+                    "weather file (EPW or TMY3; default pvlib's Greensboro TMY3), the scenario's "
+                    "law, fixed output and a daylight-harvesting dimmer over the occupied hours; "
+                    "writes summary.json, monthly.csv, hourly.npz and PNG plots (docs/climate.md).")
+    p.add_argument("scenario", help="scenario TOML file; its [annual] table sets the year")
+    p.add_argument("--out", required=True, metavar="DIR", help="output folder (created)")
+    p.add_argument("--weather", metavar="PATH", help="EPW or TMY3 file (overrides annual.weather)")
+    p.add_argument("--bundle", metavar="DIR", help="a version-2 bundle (or window-toy[:NXxNY]) "
+                   "instead of the scenario's")
+    p.add_argument("--no-sweep", action="store_true", help="skip the weight sweep over the year")
+    p.add_argument("--no-plots", action="store_true", help="write no PNG plots")
+    p.add_argument("-q", "--quiet", action="store_true", help="print nothing on success")
+    p.set_defaults(func=_annual)
+
 
 def _simulate(args: argparse.Namespace) -> int:
     scn = load_scenario(args.scenario)
@@ -94,6 +112,34 @@ def _simulate(args: argparse.Namespace) -> int:
             f"  wrote {out}/trace.npz, summary.json, trace.csv",
         ]
         print("\n".join(lines), file=sys.stdout)
+    return 0
+
+
+def _annual(args: argparse.Namespace) -> int:
+    from .annual import run_annual_scenario, write_annual
+
+    say = (lambda m: None) if args.quiet else (lambda m: print(m, flush=True))
+    res = run_annual_scenario(args.scenario, weather=args.weather, bundle=args.bundle,
+                              sweep=False if args.no_sweep else None, progress=say)
+    out = write_annual(res, args.out, plots=not args.no_plots)
+    if not args.quiet:
+        s = res.summary
+        lines = [f"{res.room}: {s['schedule']['occupied_hours']} occupied hours of "
+                 f"{s['weather']['source']} ({s['weather']['site']['name'] or 'site'})"]
+        for k, v in s["strategies"].items():
+            per_m2 = f", {v['energy_kwh_m2']:.2f} kWh/m^2" if v["energy_kwh_m2"] is not None else ""
+            lines.append(f"  {k:<10s} {v['energy_kwh']:8.1f} kWh/yr{per_m2}; hours below setpoint "
+                         f"per sensor: mean {v['hours_below_setpoint_mean']:.0f}, max "
+                         f"{v['hours_below_setpoint_max']}")
+        for k, v in s["savings"].items():
+            lines.append(f"  saving {k.replace('_', ' ')}: {100 * v:.1f} %")
+        if s["workplane"]:
+            w = s["workplane"]
+            lines.append(f"  workplane ({w['points']} points): sDA300/50% {100 * w['sDA_300_50']:.0f} %, "
+                         f"ASE1000/250h {100 * w['ASE_1000_250h']:.0f} %")
+        lines.append(f"  wrote {out}/summary.json, monthly.csv, hourly.npz"
+                     + ("" if args.no_plots else " and plots"))
+        print("\n".join(lines))
     return 0
 
 

@@ -90,6 +90,7 @@ class Scenario:
     seed: int | None = None
     window: tuple[str, str] | None = DEFAULT_WINDOW
     baseline: str | None = None
+    annual: Any = None                 # scenario.annual.AnnualSettings from [annual]
 
     def resolve(self, rel: str) -> Path:
         """A path written in the scenario, relative to the scenario file's folder."""
@@ -107,6 +108,7 @@ _SCHEMA: dict[str, Any] = {
             "step_seconds": "posnum", "duration_s": "posnum", "eta": "posnum"},
     "noise": {"std": "nonneg", "seed": "seed"},
     "energy": {"window": "window", "baseline": "str"},
+    "annual": "annual",   # a table, checked key by key by scenario/annual.py
 }
 _SCHEDULE_KEYS = ("at_s", "at") + WEIGHT_KEYS
 _EXPECT = {
@@ -116,6 +118,7 @@ _EXPECT = {
     "posint": "an integer >= 1", "bool": "true or false", "posnum": "a number > 0",
     "nonneg": "a number >= 0", "int": "an integer", "seed": "an integer in [0, 2**63)",
     "window": "[\"HH:MM\", \"HH:MM\"] or \"all\"",
+    "annual": "a table [annual] (docs/climate.md)",
 }
 
 
@@ -137,6 +140,10 @@ def _is_num(v) -> bool:
 
 def _check(path: Path, key: str, kind: str, v):
     bad = _err(path, key, f"expected {_EXPECT[kind]}, got {v!r}")
+    if kind == "annual":
+        from .annual import parse_annual_table
+
+        return parse_annual_table(path, v, _check, _err, _unknown)
     if kind == "str":
         if not isinstance(v, str):
             raise bad
@@ -255,6 +262,7 @@ def load_scenario(path) -> Scenario:
         step_seconds=vals.get("run.step_seconds"), duration_s=vals.get("run.duration_s"),
         eta=vals.get("run.eta"), noise_std=vals.get("noise.std", 0.0), seed=vals.get("noise.seed"),
         window=vals.get("energy.window", DEFAULT_WINDOW), baseline=vals.get("energy.baseline"),
+        annual=vals.get("annual"),
     )
 
 
