@@ -8,7 +8,8 @@ room's +y points north), black walls and ceiling, a Lambertian floor of reflecta
 
 * **plane points** (a workplane grid, upward normal): the illuminance through the opening,
   ``E = tau integral L(w) max(0, n.w) d omega`` over the directions ``w`` that pass through
-  it, by a midpoint rule over the opening (``d omega = cos(theta_w) dA / r^2``);
+  it, by equal-solid-angle direction samples inside each sky patch (so patch boundaries are
+  exact; the opening's edge is resolved to the sample spacing, ~0.4 deg);
 * **floor-viewing sensors** (the paper's ceiling sensors, looking down): the farm's
   ideal-disc sensor, ``pi`` times the mean radiance of the floor disc of radius
   ``disc_radius`` below it, i.e. ``y = rho * mean(E_floor)`` over the disc
@@ -45,7 +46,6 @@ class WindowRoom:
     transmittance: float = 0.6
     floor_reflectance: tuple[float, float, float] = (0.55, 0.5, 0.45)
     north_deg: float = 0.0          # bearing of the room's +y (the window faces +180)
-    window_cells: tuple[int, int] = (96, 36)
 
     def __post_init__(self):
         x0, x1, z0, z1 = self.window
@@ -54,15 +54,14 @@ class WindowRoom:
         if not 0 < self.transmittance <= 1:
             raise ValueError(f"transmittance must be in (0, 1], got {self.transmittance}")
 
-    def window_grid(self) -> tuple[np.ndarray, float]:
-        """Cell centres (K, 3) of the opening's midpoint rule and the cell area."""
+    def through_window(self, p: np.ndarray, d_room: np.ndarray) -> np.ndarray:
+        """Which room-frame directions (K, 3) from point ``p`` leave through the opening."""
         x0, x1, z0, z1 = self.window
-        nx, nz = self.window_cells
-        xs = x0 + (np.arange(nx) + 0.5) * (x1 - x0) / nx
-        zs = z0 + (np.arange(nz) + 0.5) * (z1 - z0) / nz
-        X, Z = np.meshgrid(xs, zs, indexing="ij")
-        q = np.stack([X.ravel(), np.zeros(X.size), Z.ravel()], axis=-1)
-        return q, (x1 - x0) * (z1 - z0) / (nx * nz)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = -p[1] / d_room[:, 1]
+            hx = p[0] + t * d_room[:, 0]
+            hz = p[2] + t * d_room[:, 2]
+        return (d_room[:, 1] < 0) & (hx >= x0) & (hx <= x1) & (hz >= z0) & (hz <= z1)
 
 
 def room_to_world(d: np.ndarray, north_deg: float) -> np.ndarray:
@@ -70,7 +69,8 @@ def room_to_world(d: np.ndarray, north_deg: float) -> np.ndarray:
     +y is bearing ``north_deg``."""
     n = np.radians(north_deg)
     c, s = np.cos(n), np.sin(n)
-    out = np.empty_like(np.asarray(d, dtype=float))
+    d = np.asarray(d, dtype=float)
+    out = np.empty_like(d)
     out[..., 0] = c * d[..., 0] + s * d[..., 1]
     out[..., 1] = -s * d[..., 0] + c * d[..., 1]
     out[..., 2] = d[..., 2]
@@ -81,17 +81,21 @@ def world_to_room(d: np.ndarray, north_deg: float) -> np.ndarray:
     return room_to_world(d, -north_deg)
 
 
-def _views(room: WindowRoom, p: np.ndarray, n: np.ndarray):
-    """(world directions (K, 3), weights (K,)) through the opening for one point/normal."""
-    q, dA = room.window_grid()
-    v = q - p
-    r2 = np.einsum("ij,ij->i", v, v)
-    r = np.sqrt(r2)
-    w = v / r[:, None]
-    cos_w = -w[:, 1]                      # the opening's inward normal is +y; rays go -y
-    cos_n = w @ n
-    wt = np.where((cos_w > 0) & (cos_n > 0), room.transmittance * cos_n * cos_w * dA / r2, 0.0)
-    return room_to_world(w, room.north_deg), wt
+def sample_directions(mf: int = 1, per_side: int | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Equal-solid-angle direction samples of the whole sphere in the world frame:
+    ``(patch (K,), direction (K, 3), solid angle (K,))``: ``per_side^2`` samples in every
+    Reinhart sky patch (default ``32 / MF``, at least 4) and the lower hemisphere (patch 0,
+    the ground) sampled as densely."""
+    n = per_side or max(4, 32 // int(mf))
+    k, d, om = reinhart(mf).samples(n)
+    na = int(round(np.sqrt(k.size / 2)))          # lower hemisphere: as many samples as the sky
+    s = (np.arange(na) + 0.5) / na
+    a = 2 * np.pi * (np.arange(2 * na) + 0.5) / (2 * na)
+    S, Az = np.meshgrid(s, a, indexing="ij")
+    c = np.sqrt(1 - S ** 2)
+    g = np.stack([np.sin(Az) * c, np.cos(Az) * c, -S], axis=-1).reshape(-1, 3)
+    return (np.concatenate([k, np.zeros(len(g), dtype=int)]), np.concatenate([d, g]),
+            np.concatenate([om, np.full(len(g), 2 * np.pi / len(g))]))
 
 
 def _check_points(room: WindowRoom, points, normals):
@@ -103,29 +107,43 @@ def _check_points(room: WindowRoom, points, normals):
     return p, n
 
 
-def sky_coefficients(room: WindowRoom, points, normals=(0.0, 0.0, 1.0), mf: int = 1) -> np.ndarray:
+def _weights(room: WindowRoom, p, n, d_room, om):
+    cos = d_room @ n
+    out = np.zeros(len(om))
+    cand = np.flatnonzero((cos > 0) & (d_room[:, 1] < 0))      # towards the window wall, in front
+    vis = room.through_window(p, d_room[cand])
+    out[cand[vis]] = room.transmittance * cos[cand[vis]] * om[cand[vis]]
+    return out
+
+
+def sky_coefficients(room: WindowRoom, points, normals=(0.0, 0.0, 1.0), mf: int = 1,
+                     per_side: int | None = None) -> np.ndarray:
     """(P, G) illuminance at each point per Reinhart patch of unit radiance (patch 0: the
-    ground), light straight through the opening."""
+    ground), light straight through the opening (:func:`sample_directions`)."""
     p, n = _check_points(room, points, normals)
+    k, d, om = sample_directions(mf, per_side)
+    dr = world_to_room(d, room.north_deg)
     P = reinhart(mf).count
     out = np.zeros((P, p.shape[0]))
     for g in range(p.shape[0]):
-        d, wt = _views(room, p[g], n[g])
-        out[:, g] = np.bincount(patch_index(d, mf), weights=wt, minlength=P)
+        out[:, g] = np.bincount(k, weights=_weights(room, p[g], n[g], dr, om), minlength=P)
     return out
 
 
 def sky_illuminance(room: WindowRoom, points, luminance: Callable[[np.ndarray], np.ndarray],
-                    normals=(0.0, 0.0, 1.0)) -> np.ndarray:
+                    normals=(0.0, 0.0, 1.0), mf: int = 1, per_side: int | None = None) -> np.ndarray:
     """(T, G) illuminance from a continuous sky: ``luminance(world_dirs (K, 3)) -> (T, K)``
-    (whatever unit; the result is that unit times sr), evaluated at every direction through
-    the opening (below the horizon: the function's ground)."""
+    (whatever unit; the result is that unit times sr), evaluated at the same direction
+    samples as :func:`sky_coefficients` uses (below the horizon: the function's ground), so
+    the two differ only by the sky's discretisation into patches."""
     p, n = _check_points(room, points, normals)
+    _, d, om = sample_directions(mf, per_side)
+    dr = world_to_room(d, room.north_deg)
     cols = []
     for g in range(p.shape[0]):
-        d, wt = _views(room, p[g], n[g])
-        keep = wt > 0
-        cols.append(luminance(d[keep]) @ wt[keep])
+        w = _weights(room, p[g], n[g], dr, om)
+        keep = w > 0
+        cols.append(luminance(d[keep]) @ w[keep])
     return np.stack(cols, axis=-1)
 
 
@@ -134,12 +152,7 @@ def sun_illuminance(room: WindowRoom, points, sun_dirs_world, normals=(0.0, 0.0,
     (0 below the horizon or when the ray towards the sun misses the opening)."""
     p, n = _check_points(room, points, normals)
     s = world_to_room(np.atleast_2d(np.asarray(sun_dirs_world, dtype=float)), room.north_deg)
-    x0, x1, z0, z1 = room.window
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t = -p[None, :, 1] / s[:, None, 1]                 # (S, G) to the plane y = 0
-        hx = p[None, :, 0] + t * s[:, None, 0]
-        hz = p[None, :, 2] + t * s[:, None, 2]
-    hit = (s[:, None, 1] < 0) & (s[:, None, 2] > 0) & (hx >= x0) & (hx <= x1) & (hz >= z0) & (hz <= z1)
+    hit = np.stack([room.through_window(pg, s) for pg in p], axis=1) & (s[:, None, 2] > 0)
     return np.where(hit, room.transmittance * np.maximum(s @ n.T, 0.0), 0.0)
 
 
@@ -178,5 +191,6 @@ def point_source_illuminance(sources, points, normals=(0.0, 0.0, 1.0)) -> np.nda
     return np.where((cos_src > 0) & (cos_pt > 0), cos_src * cos_pt / d2, 0.0)
 
 
-__all__ = ["WindowRoom", "room_to_world", "world_to_room", "sky_coefficients", "sky_illuminance",
+__all__ = ["WindowRoom", "room_to_world", "world_to_room", "sample_directions", "sky_coefficients",
+           "sky_illuminance",
            "sun_illuminance", "disc_points", "point_source_illuminance"]

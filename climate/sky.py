@@ -22,10 +22,13 @@ Then a room's daylight in any hour is a weighted sum of its daylight coefficient
 683 lm, so luminance / 683), ``D_sun`` (S, 3M) the reading per unit normal irradiance of a
 sun at each sun-patch direction.
 
-Patch luminance ``sampling``: ``"centre"`` evaluates Perez at the patch centre and
-normalises over the patches (gendaymtx's rule, for one-to-one comparisons); ``"mean"`` (the
-default) averages an ``n x n`` midpoint rule over each patch and normalises with it, a
-better estimate of the light a patch sends when the circumsolar peak sits inside a patch.
+Patch luminance ``sampling``: ``"centre"`` (the default) evaluates Perez at the patch
+centre and normalises over the patches (gendaymtx's rule: its matrices and ours agree to
+float precision); ``"mean"`` averages an ``n x n`` midpoint rule over each patch and
+normalises with it. Measured against the continuous sky in the analytic window room
+(``docs/farm.md``, "Daylight coefficients"): hourly workplane illuminance rms error 1.1 %
+(centre) vs 1.4 % (mean) at MF:1, 0.3 % vs 0.36 % at MF:2; the mean's annual bias is
+smaller (0.04 % vs 0.6 % at MF:1).
 """
 
 from __future__ import annotations
@@ -43,7 +46,7 @@ from .weather import Weather
 
 LM_PER_W = 683.0
 DEFAULT_GROUND_REFLECTANCE = 0.2
-SAMPLINGS = ("mean", "centre")
+SAMPLINGS = ("centre", "mean")
 
 
 @dataclass(frozen=True)
@@ -153,7 +156,7 @@ class AnnualSky:
 
 def annual_sky(weather: Weather, *, mf: int = 1, suns: SunPatches | None = None,
                sun_mf: int = DEFAULT_SUN_MF, ground_reflectance: float = DEFAULT_GROUND_REFLECTANCE,
-               sampling: str = "mean", samples: int = 4, solar_method: str = "spa",
+               sampling: str = "centre", samples: int = 4, solar_method: str = "spa",
                dew_point_c: float | None = None, use_file_illuminance: bool = False) -> AnnualSky:
     """Every hour of ``weather`` as sky-patch and sun vectors (module docstring).
 
@@ -206,7 +209,7 @@ def annual_sky(weather: Weather, *, mf: int = 1, suns: SunPatches | None = None,
 
 
 def patch_luminance(cond: SkyCondition, sun_azimuth_deg, diffuse_lux, patches: SkyPatches, *,
-                    sampling: str = "mean", samples: int = 4) -> np.ndarray:
+                    sampling: str = "centre", samples: int = 4) -> np.ndarray:
     """(T, P - 1) luminance (cd/m^2) of the sky patches 1.. for each hour's sky condition,
     sun azimuth (deg, world) and diffuse illuminance ``E_d`` (lux): the Perez distribution
     at the patch centres or averaged over each patch (``sampling``, module docstring),

@@ -31,7 +31,7 @@ The ``[annual]`` table of a scenario file (all optional)::
     harvesting_gain = 0.5
     harvesting_min_level = 0.0
     ground_reflectance = 0.2
-    sky_sampling = "mean"          # or "centre" (gendaymtx's)
+    sky_sampling = "centre"        # gendaymtx's; or "mean" (patch averages)
     below_setpoint_tolerance = 0.02
 
 The bundle may be ``window-toy`` / ``window-toy:NXxNY``: the analytic window room of
@@ -92,7 +92,7 @@ class AnnualSettings:
     harvesting_gain: float = 0.5
     harvesting_min_level: float = 0.0
     ground_reflectance: float = 0.2
-    sky_sampling: str = "mean"
+    sky_sampling: str = "centre"
     below_setpoint_tolerance: float = 0.02
 
 
