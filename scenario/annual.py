@@ -387,13 +387,17 @@ def run_annual(bundle: Bundle, *, weather: Weather | None = None,
     for k, tr in traces.items():
         kwh = float(power[k].sum() / 1000.0)          # hourly steps: W x 1 h
         monthly = [float(power[k][month == mo].sum() / 1000.0) for mo in range(1, 13)]
-        below = reading_luminance(tr.y) < (1.0 - st.below_setpoint_tolerance) * l_des
+        lum = reading_luminance(tr.y)
+        below = lum < (1.0 - st.below_setpoint_tolerance) * l_des
+        deficit = np.where(below, 1.0 - lum / l_des, 0.0)
         strat[k] = {"energy_kwh": kwh, "energy_kwh_m2": kwh / area if area else None,
                     "monthly_kwh": monthly, "mean_power_w_occupied": float(tr.power_w.mean()),
                     "hours_below_setpoint": {sid: int(n) for sid, n in
                                              zip(bundle.sensor_ids, below.sum(axis=0))},
                     "hours_below_setpoint_mean": float(below.sum(axis=0).mean()),
-                    "hours_below_setpoint_max": int(below.sum(axis=0).max())}
+                    "hours_below_setpoint_max": int(below.sum(axis=0).max()),
+                    "shortfall_when_below_mean": (float(deficit.sum() / below.sum())
+                                                  if below.any() else 0.0)}
         if tr.residual is not None:
             strat[k]["residual_max"] = float(tr.residual.max())
     savings = {}
@@ -448,7 +452,9 @@ def run_annual(bundle: Bundle, *, weather: Weather | None = None,
         "workplane": wp_json if wpm is not None else None,
         "sweep": _sweep_json(sweep), "timing": timing,
         "notes": ["energy: lights off outside the schedule; hourly steps (W x 1 h)",
-                  "below setpoint: photopic reading < (1 - tolerance) x the setpoint's"]}
+                  "below setpoint: photopic reading < (1 - tolerance) x the setpoint's; "
+                  "shortfall_when_below_mean: the mean relative deficit 1 - reading/setpoint "
+                  "over those sensor-hours"]}
     fp = (np.array([f.position[:2] for f in bundle.fixtures]),
           np.array([s.position[:2] for s in bundle.sensors]))
     return AnnualResult(room=bundle.room, bundle=summary["bundle"], weather=weather.identity(),

@@ -1,0 +1,120 @@
+"""A year in the room: speed of the annual run and of the annual metrics.
+
+Targets (issue 16, on the 2-core machine):
+  * an annual controlled run of a conference-60-sized room (60 fixtures, 60 sensors),
+    8,760 hours x 30 iterations per step                        under 10 s
+  * annual metrics (DA, sDA, ASE, UDI) on a 500-point grid       under 1 s
+
+The room is the analytic window room (``scenario.annual.toy_annual_bundle(10, 6)``: 60
+ceiling fixtures, a sensor under each, the default weather's sky and sun patches), so the
+numbers need no bake. Printed: seconds, throughput and the ratio to the target, plus a
+reference run in the same process (a plain NumPy 180 x 180 mat-vec loop of the same count)
+so that runs on a loaded machine can be compared by ratio.
+
+Run:  python benchmarks/annual.py [--quick]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+import numpy as np
+
+from lightloop.climate.metrics import annual_metrics, lm83_hours
+from lightloop.climate.sky import SunPatches, annual_sky
+from lightloop.climate.weather import read_weather
+from lightloop.controller.core import Weights, energy_weights
+from lightloop.controller.loop import LinearPlant, run
+from lightloop.scenario.annual import AnnualSettings, run_annual, toy_annual_bundle
+
+RUN_TARGET_S = 10.0
+METRICS_TARGET_S = 1.0
+
+
+def line(label, seconds, work, unit, target=None):
+    msg = f"{label:<58s} {seconds:8.3f} s  {work / seconds:12,.0f} {unit}/s"
+    if target:
+        msg += f"   {seconds / target:6.3f} x target ({target:g} s)"
+    print(msg, flush=True)
+
+
+def reference_matvecs(n: int, steps: int) -> float:
+    """``steps`` mat-vecs of an (n, n) matrix with a clip: the law's inner loop, bare."""
+    A = np.eye(n) * 0.9
+    u = np.full(n, 0.5)
+    b = np.empty(n)
+    t = time.perf_counter()
+    for _ in range(steps):
+        np.dot(A, u, out=b)
+        np.clip(b, 0.0, 1.0, out=b)
+        u, b = b, u
+    return time.perf_counter() - t
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="one repetition, smaller metrics grid check")
+    args = ap.parse_args(argv)
+    print(f"lightloop annual benchmark (cpus: {os.cpu_count()}, numpy {np.__version__}; "
+          "a shared machine: compare ratios)")
+    t = time.perf_counter()
+    w = read_weather()
+    b = toy_annual_bundle(10, 6, weather=w)
+    print(f"window room 10 x 6 built in {time.perf_counter() - t:.1f} s "
+          f"({b.n_fixtures} fixtures, {b.n_sensors} sensors, {b.daylight.n_suns} sun patches)")
+    t = time.perf_counter()
+    sky = annual_sky(w, suns=SunPatches(mf=b.daylight.sun_mf, indices=b.daylight.sun_indices))
+    line("annual sky (8760 h, 146 patches + sun)", time.perf_counter() - t, 8760, "hours")
+    t = time.perf_counter()
+    D = sky.daylight(b.daylight.D_patch, b.daylight.D_sun)
+    line("daylight of every hour (d_t = D_patch s_t + D_sun sun_t)", time.perf_counter() - t, 8760, "hours")
+
+    K = 30
+    N = b.n_fixtures
+    u_sp = np.tile([0.48, 0.50, 0.52], N)
+    y_des = b.C @ u_sp
+    e = energy_weights(b.power_w, N)
+    ref = reference_matvecs(3 * N, 8760 * K)
+    line(f"reference: 8760 x {K} bare {3 * N}x{3 * N} mat-vec + clip", ref, 8760 * K, "iter")
+    for label, W in (("law, 8760 h x 30 it (aUc=1, aUb=0.01)", Weights(1.0, 0.01, 0.0)),
+                     ("law, 8760 h x 30 it (aUc=1, aUb=0.01, aE=0.1)", Weights(1.0, 0.01, 0.1))):
+        t = time.perf_counter()
+        tr = run(b.C, y_des, LinearPlant(b.C, D), 8760, adjacency=b.adjacency_index, e=e,
+                 weights=W, iterations=K, u0=np.full(3 * N, 0.1), power_w=b.power_w)
+        dt = time.perf_counter() - t
+        line(label, dt, 8760, "steps", RUN_TARGET_S)
+        print(f"    {dt / ref:.2f} x the bare reference; exact jumps {tr.jumps} of 8760 steps")
+    t = time.perf_counter()
+    r = run_annual(b, weather=w, settings=AnnualSettings(sweep=False))
+    line("run_annual: sky + law + fixed + harvesting + workplane (2610 occupied h)",
+         time.perf_counter() - t, 2610, "hours")
+    print(f"    timing {r.summary['timing']}")
+
+    # annual metrics on a 500-point grid (hourly lux from the workplane coefficients)
+    rng = np.random.default_rng(0)
+    wp = b.daylight.workplane
+    cols = rng.integers(0, wp.n_points, 500)
+    Dp = wp.D_patch.reshape(wp.D_patch.shape[0], -1, 3)[:, cols].reshape(wp.D_patch.shape[0], 1500)
+    Ds = wp.D_sun.reshape(wp.D_sun.shape[0], -1, 3)[:, cols].reshape(wp.D_sun.shape[0], 1500)
+    t = time.perf_counter()
+    lux = b.lux_per_unit * (sky.daylight(Dp, Ds).reshape(8760, 500, 3) @ [0.2126, 0.7152, 0.0722])
+    sun = b.lux_per_unit * (sky.daylight(np.zeros_like(Dp), Ds).reshape(8760, 500, 3) @ [0.2126, 0.7152, 0.0722])
+    t_lux = time.perf_counter() - t
+    _, _, _, hour = w.local_clock()
+    reps = 1 if args.quick else 3
+    best = float("inf")
+    for _ in range(reps):
+        t = time.perf_counter()
+        m = annual_metrics(lux, sun, lm83_hours(hour))
+        best = min(best, time.perf_counter() - t)
+    line("annual metrics, 500 points x 8760 h (DA, sDA, ASE, UDI)", best, 500 * 8760, "pt-h",
+         METRICS_TARGET_S)
+    line("  (+ hourly lux and direct-sun lux from the coefficients)", t_lux, 500 * 8760, "pt-h")
+    print(f"    sDA {m.sda:.2f}, ASE {m.ase:.2f} (a random 500 of the window room's points)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,132 @@
+"""The demo's "annual" section: a year in a room under the default weather, and its report part.
+
+:func:`run_annual_demo` runs ``scenario.annual.run_annual`` on the analytic window room
+(``window-toy`` 4 x 3: 12 ceiling fixtures each with its sensor, a 6 x 1.4 m south window,
+a 0.6 m workplane grid; ``climate.analytic``: closed-form daylight coefficients, no bake)
+under pvlib's bundled Greensboro TMY3 (the offline default), with the paper's recommended
+weights (Exp-1e, aUc = 1, aUb = 0.001), the two reference strategies and the weight sweep,
+and saves everything under ``out/runs/annual`` (``summary.json``, ``monthly.csv``,
+``hourly.npz``, the plots). :func:`section_html` turns the saved run into the report's
+section (numbers recomputed from ``summary.json``; plots copied next to the report).
+
+The built-in Blender rooms get the same section once the farm bakes their sky-patch and
+sun-patch coefficients (docs/climate.md, "Not done"); until then the window room stands
+in, and the section says so.
+"""
+
+from __future__ import annotations
+
+import html
+import json
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+from ..bundle import atomic_write_bytes
+from ..climate.weather import read_weather
+from ..controller.core import Weights
+from ..scenario.annual import AnnualSettings, run_annual, toy_annual_bundle, write_annual
+
+ROOM = (4, 3)
+WEIGHTS = Weights(1.0, 0.001, 0.0)        # the paper's recommended design (Exp-1e, aUb = 0.001)
+PLOTS = ("monthly_energy", "heatmap_daylight_share", "heatmap_power", "workplane_map", "sweep")
+TITLE = "A year in the room: annual energy, daylight metrics, reference strategies"
+
+
+def run_annual_demo(out_dir: Path, *, progress: Callable[[str], None] = print,
+                    sweep: bool = True) -> str:
+    """Run the year and save it in ``out_dir``; returns the one-line status."""
+    t0 = time.perf_counter()
+    w = read_weather()
+    progress(f"  annual: window room {ROOM[0]}x{ROOM[1]}, weather {w.identity()['source']} "
+             f"({w.site.name})")
+    b = toy_annual_bundle(*ROOM, weather=w)
+    res = run_annual(b, weather=w, settings=AnnualSettings(sweep=sweep), weights=WEIGHTS,
+                     progress=progress)
+    res.summary["demo"] = {"seconds": round(time.perf_counter() - t0, 1),
+                           "room_note": "analytic window room (climate.analytic): closed-form "
+                                        "daylight coefficients, no interreflection, no bake"}
+    write_annual(res, out_dir)
+    s = res.summary
+    return (f"law {s['strategies']['law']['energy_kwh']:.0f} kWh/yr, "
+            f"{100 * s['savings'].get('law_vs_fixed', float('nan')):.0f} % below fixed output, "
+            f"{100 * s['savings'].get('law_vs_harvesting', float('nan')):.0f} % below the dimmer")
+
+
+def load_annual(out_dir: Path) -> dict[str, Any] | None:
+    p = Path(out_dir) / "summary.json"
+    if not p.is_file():
+        return None
+    try:
+        return json.loads(p.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+
+
+def _f(x, nd=1, pct=False):
+    if x is None:
+        return "&ndash;"
+    return f"{100 * x:.{nd}f} %" if pct else f"{x:.{nd}f}"
+
+
+def section_html(out_dir: Path, report_dir: Path) -> tuple[str, str, str]:
+    """(HTML of the section, status, key figure) from the saved run in ``out_dir``; the
+    plots are copied into ``report_dir`` (``annual_<name>.png``)."""
+    s = load_annual(out_dir)
+    head = f"<h2 id='annual'>{html.escape(TITLE)}</h2>"
+    if s is None:
+        return head + "<p class='note'>Not run yet (<code>lightloop demo --only annual</code>).</p>", \
+            "pending", ""
+    imgs = []
+    for name in PLOTS:
+        src = Path(out_dir) / f"{name}.png"
+        if src.is_file():
+            atomic_write_bytes(Path(report_dir) / f"annual_{name}.png", src.read_bytes())
+            imgs.append(f"<img src='annual_{name}.png' alt='{name}'>")
+    st = s["strategies"]
+    rows = "".join(
+        f"<tr><td class='l'>{html.escape(k)}</td><td>{_f(v['energy_kwh'])}</td>"
+        f"<td>{_f(v['energy_kwh_m2'], 2)}</td><td>{_f(v['hours_below_setpoint_mean'], 0)}</td>"
+        f"<td>{v['hours_below_setpoint_max']}</td><td>{_f(v.get('shortfall_when_below_mean'), 1, True)}</td>"
+        f"<td>{_f(v.get('workplane_target_met_mean'), 0, True)}</td></tr>"
+        for k, v in st.items())
+    sav = s["savings"]
+    wp = s.get("workplane") or {}
+    w = s["weather"]
+    note = (f"<p class='note'>Room: {html.escape(s['room'])} &mdash; "
+            f"{html.escape(s.get('demo', {}).get('room_note', ''))}. Weather: "
+            f"{html.escape(w['source'])} ({html.escape(w['site']['name'])}, pvlib's bundled TMY3, "
+            f"sha256 {w['sha256'][:12]}&hellip;), {s['schedule']['occupied_hours']} occupied hours "
+            f"({', '.join(s['schedule']['days'])} {'-'.join(s['schedule']['hours'])} standard time). "
+            f"Sky: Perez all-weather, Reinhart MF:{s['sky']['mf']} ({s['sky']['patches']} patches), "
+            f"sun in {s['sky']['sun_patches']} MF:{s['sky']['sun_mf']} sun patches (mean "
+            f"{_f(s['sky']['sun_error_deg_mean'], 2)} deg from the sun). Law: aUc "
+            f"{s['controller']['weights']['alpha_Uc']:g}, aUb {s['controller']['weights']['alpha_Ub']:g}, "
+            f"aE {s['controller']['weights']['alpha_E']:g}, {s['controller']['iterations']} iterations "
+            f"per hour. {s.get('demo', {}).get('seconds', '')} s.</p>")
+    table = ("<table><tr><th class='l'>strategy</th><th>kWh/yr</th><th>kWh/m&sup2;</th>"
+             "<th>hours below setpoint (mean per sensor)</th><th>(worst sensor)</th>"
+             "<th>mean shortfall then</th>"
+             f"<th>workplane points at their design level</th></tr>{rows}</table>")
+    savings = ("<p class='note'>An hour is below the setpoint when a sensor's photopic reading is "
+               "more than 2 % under its setpoint's. The law minimises the summed squared error of "
+               "all sensors, so where the window row is over-lit by daylight it dims the fixtures "
+               "that also light that row, leaving the back of the room a little under; the dimmer "
+               "holds every sensor at or above its setpoint and spends more.</p>"
+               "<p>Savings: law vs fixed output " + _f(sav.get("law_vs_fixed"), 1, True)
+               + ", law vs the harvesting dimmer " + _f(sav.get("law_vs_harvesting"), 1, True)
+               + ", dimmer vs fixed " + _f(sav.get("harvesting_vs_fixed"), 1, True) + ".</p>")
+    metrics = (f"<p>Workplane ({wp.get('points')} points, 0.6 m grid at 0.76 m; IES LM-83 hours): "
+               f"sDA<sub>300/50%</sub> {_f(wp.get('sDA_300_50'), 0, True)} (no shades modelled), "
+               f"ASE<sub>1000,250h</sub> {_f(wp.get('ASE_1000_250h'), 0, True)} (direct sun only), "
+               f"mean DA<sub>300</sub> {_f(wp.get('DA_300_mean'), 0, True)}; UDI "
+               + ", ".join(f"{k} {_f(v, 0, True)}" for k, v in (wp.get("UDI_mean") or {}).items())
+               + ".</p>") if wp else ""
+    figure = (f"law {_f(st['law']['energy_kwh'], 0)} kWh/yr = {_f(sav.get('law_vs_fixed'), 0, True)} "
+              f"saved vs fixed, {_f(sav.get('law_vs_harvesting'), 0, True)} vs dimmer; "
+              f"sDA {_f(wp.get('sDA_300_50'), 0, True)}, ASE {_f(wp.get('ASE_1000_250h'), 0, True)}"
+              if "law" in st else "")
+    return "\n".join([head, note, table, savings, metrics] + imgs), "done", figure
+
+
+__all__ = ["ROOM", "WEIGHTS", "TITLE", "run_annual_demo", "load_annual", "section_html"]
