@@ -22,7 +22,8 @@ from typing import Any
 
 import numpy as np
 
-from ..bundle import Bundle, Fixture, Sensor, UserError, normalise, save_bundle, swap_in_dir
+from ..bundle import (Bundle, DaylightCoefficients, Fixture, Sensor, UserError, normalise, save_bundle,
+                      swap_in_dir)
 from .denoise import METHOD as DENOISE_METHOD, denoise_kinds, denoised_rel
 from .photometry import BAKE_TO_LUX, RAW_TO_LUX
 from .plan import CODE_VERSION, _safe
@@ -79,7 +80,9 @@ def assemble(spec: RoomSpec, room: dict[str, Any], tasks: list[dict[str, Any]], 
         for j, sid in enumerate(t["sensor_ids"]):
             m = row[sid]
             Cb[:, 3 * m:3 * m + 3, :] = a[:, 3 * j:3 * j + 3, :]
-    Cn, Dn, lux_per_unit, ang = normalise(C, D, RAW_TO_LUX, C_by_angle=Cb, D_by_angle=Db)
+    coeff = _coefficients_raw(spec, tasks, M, q)
+    extra_raw = {} if coeff is None else {"D_patch": coeff["D_patch"], "D_sun": coeff["D_sun"]}
+    Cn, Dn, lux_per_unit, ang = normalise(C, D, RAW_TO_LUX, C_by_angle=Cb, D_by_angle=Db, **extra_raw)
 
     fx = []
     for f in fixtures:
@@ -143,10 +146,20 @@ def assemble(spec: RoomSpec, room: dict[str, Any], tasks: list[dict[str, Any]], 
             "daylight": _daylight_summary(spec, tasks, T),
             "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
             "source": spec.source}
+    daylight = None
+    if coeff is not None:
+        daylight = DaylightCoefficients(
+            sky_mf=coeff["sky_mf"], sun_mf=coeff["sun_mf"], sun_indices=coeff["sun_indices"],
+            D_patch=ang["D_patch"], D_sun=ang["D_sun"], weather=coeff["weather"],
+            extra={"source": "farm: one orthographic render per sky patch (unit radiance) and per "
+                             "sun patch (1 W/m^2), ideal sensors; the room's ground plane hides the "
+                             "lower hemisphere, so the ground patch is ~0 and the ground's reflection "
+                             "is inside every coefficient (docs/farm.md)"})
     bundle = Bundle(room=spec.name, fixtures=fx, sensors=ss, adjacency=adjacency, times=times,
                     C=Cn, D=Dn, lux_per_unit=lux_per_unit, site=site,
                     C_by_angle=ang["C_by_angle"], D_by_angle=ang.get("D_by_angle"), angle_edges_deg=edges,
-                    extra={"blend": "room.blend", "lightmaps": lightmaps, "views": views, "farm": farm})
+                    extra={"blend": "room.blend", "lightmaps": lightmaps, "views": views, "farm": farm},
+                    daylight=daylight)
 
     out.parent.mkdir(parents=True, exist_ok=True)
     stage = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".assemble", dir=out.parent))
@@ -163,6 +176,36 @@ def assemble(spec: RoomSpec, room: dict[str, Any], tasks: list[dict[str, Any]], 
     finally:
         shutil.rmtree(stage, ignore_errors=True)
     return out
+
+
+def _coefficients_raw(spec: RoomSpec, tasks: list[dict[str, Any]], M: int, q: Quality
+                      ) -> dict[str, Any] | None:
+    """The sky-patch and sun-patch rows of the coefficient tasks (raw W/m^2 per unit
+    radiance / irradiance), in patch order; None when the bake has none."""
+    from ..climate.patches import reinhart
+    from .plan import coefficient_plan
+
+    sky = [t for t in tasks if t["kind"] == "sky_patches"]
+    sun = [t for t in tasks if t["kind"] == "sun_patches"]
+    if not sky and not sun:
+        return None
+    cp = coefficient_plan(spec, q)
+    P = reinhart(cp["sky_mf"]).count
+    Dp = np.full((P, 3 * M), np.nan)
+    for t in sky:
+        z = _load_npz(t["outputs"][0])
+        Dp[z["patches"].astype(int)] = z["rows"]
+    pos = {int(k): i for i, k in enumerate(cp["suns"].indices)}
+    Ds = np.full((cp["suns"].count, 3 * M), np.nan)
+    for t in sun:
+        z = _load_npz(t["outputs"][0])
+        for k, row in zip(z["patches"].astype(int), z["rows"]):
+            Ds[pos[int(k)]] = row
+    if np.isnan(Dp).any() or np.isnan(Ds).any():
+        raise AssembleError("daylight-coefficient tasks are missing patches; delete the farm "
+                            "cache's coefficients/ folder and re-bake")
+    return {"D_patch": Dp, "D_sun": Ds, "sky_mf": cp["sky_mf"], "sun_mf": cp["sun_mf"],
+            "sun_indices": cp["suns"].indices, "weather": cp["weather"].identity()}
 
 
 def _denoised_entry(raw: dict[str, Any], fixtures: bool, times: bool) -> dict[str, Any]:

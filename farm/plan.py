@@ -15,7 +15,14 @@ view_fixtures  named camera, one light group per fixture            views/<v>/fi
 daylight       one daylight time: ortho render (D row), fisheyes    sensors/time_<iii>.npz,
                (D_by_angle, if the quality asks), view renders,     lightmaps/time_<iii>.exr,
                the lightmap bake -- one sky set-up for all          views/<v>/time_<iii>.exr
+sky_patches    up to 16 Reinhart sky patches, each of unit          coefficients/sky.mf<M>.<ccc>.npz
+               radiance alone: one ortho render each (D_patch rows)
+sun_patches    up to 32 sun-patch directions, a 1 W/m^2 sun each:   coefficients/sun.mf6.<ccc>.npz
+               one ortho render each (D_sun rows)
 =============  ===================================================  ===============================
+
+The coefficient tasks exist only when the spec asks for daylight coefficients
+(``[daylight] weather = "PATH"`` or ``"default"``: bundle version 2, docs/farm.md).
 
 When the quality denoises display bases (``Quality.denoise_display``, ``farm/denoise.py``),
 lightmap, view and daylight tasks also list the ``denoised/`` copies of their EXRs as
@@ -37,6 +44,8 @@ import json
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from .denoise import denoised_path, should_denoise
 from .quality import ANGLE_EDGES_DEG, Quality
@@ -276,6 +285,90 @@ def stage2(spec: RoomSpec, room: dict[str, Any], q: Quality, cache: Path) -> lis
                            {"room": slim, "sensors": sensor_p, "frame": frame, "z_cam": z_cam, "sun": sun,
                             "time_index": i, "views": views, "angle_edges_deg": list(ANGLE_EDGES_DEG)},
                            q, **common))
+    tasks += coefficient_tasks(spec, room, q, cache, G=G, S_all=S_all, frame=frame, z_cam=z_cam,
+                               sensor_p=sensor_p, slim=slim, common=common)
+    return tasks
+
+
+# ---------------------------------------------------------------------------------------
+# daylight coefficients (bundle version 2; docs/farm.md, "Daylight coefficients")
+# ---------------------------------------------------------------------------------------
+#: patches per sky-patch / sun-patch task (one orthographic render each)
+SKY_PATCH_CHUNK = 16
+SUN_PATCH_CHUNK = 32
+
+
+def coefficient_weather(spec: RoomSpec):
+    """The weather whose site and year choose the sun patches, when the spec asks for
+    daylight coefficients (``[daylight] weather = "PATH"`` or ``"default"``), else None."""
+    from ..climate.weather import read_weather
+
+    w = getattr(spec.daylight, "weather", None) if spec.daylight is not None else None
+    if w is None:
+        return None
+    if w == "default":
+        return read_weather()
+    p = Path(w)
+    if not p.is_absolute() and spec.source:
+        p = Path(spec.source).parent / p
+    return read_weather(p)
+
+
+def coefficient_plan(spec: RoomSpec, q: Quality) -> dict[str, Any] | None:
+    """``{"sky_mf", "sun_mf", "suns": SunPatches, "weather": Weather, "north_deg"}`` or None."""
+    from ..climate.patches import DEFAULT_SUN_MF, SKY_MF_PRESETS
+    from ..climate.sky import sun_patches
+
+    w = coefficient_weather(spec)
+    if w is None:
+        return None
+    site = spec.site
+    lat, lon = (site.latitude, site.longitude) if site is not None else (w.site.latitude, w.site.longitude)
+    suns = sun_patches(lat, lon, w.year, mf=DEFAULT_SUN_MF, utc_offset_h=w.site.utc_offset_h)
+    return {"sky_mf": SKY_MF_PRESETS.get(q.name, 1), "sun_mf": DEFAULT_SUN_MF, "suns": suns,
+            "weather": w, "north_deg": float(site.north_deg) if site is not None else 0.0}
+
+
+def coefficient_tasks(spec: RoomSpec, room: dict[str, Any], q: Quality, cache: Path, *, G, S_all,
+                      frame, z_cam, sensor_p, slim, common) -> list[dict[str, Any]]:
+    """Sky-patch and sun-patch tasks (``sky_patches``, ``sun_patches``: the ideal sensors'
+    rows per patch, ``farm/worker.py``), none unless the spec asks (:func:`coefficient_plan`)."""
+    from ..climate.patches import reinhart
+    from .skypatch import patch_bounds
+
+    cp = coefficient_plan(spec, q)
+    if cp is None:
+        return []
+    if not room.get("sun"):
+        raise ValueError(f"{spec.source}: daylight coefficients need the room's sun lamp "
+                         "(a [site] and a [daylight] table)")
+    north = cp["north_deg"]
+    cq = _q(q, *_SENSOR, *_DAY, "daylight_sensor_samples", "sensor_adaptive_threshold")
+    tasks = []
+    P = reinhart(cp["sky_mf"]).count
+    for c0 in range(0, P, SKY_PATCH_CHUNK):
+        pts = [{"index": k, "bounds": patch_bounds(cp["sky_mf"], k)} for k in range(c0, min(P, c0 + SKY_PATCH_CHUNK))]
+        tid = f"sky.mf{cp['sky_mf']}.{c0 // SKY_PATCH_CHUNK:03d}"
+        tasks.append(_task(tid, "sky_patches",
+                           {"G": G, "S": S_all, "frame": frame, "z": z_cam, "patches": pts,
+                            "north": north, "ground": has_ground(spec), "q": cq},
+                           [str(cache / "coefficients" / f"{tid}.npz")], cache,
+                           {"room": slim, "sensors": sensor_p, "frame": frame, "z_cam": z_cam,
+                            "patches": pts, "north_deg": north}, q, **common))
+    suns = cp["suns"]
+    dirs = suns.directions(north)              # room frame
+    el = np.degrees(np.arcsin(np.clip(dirs[:, 2], -1, 1)))
+    az = np.degrees(np.arctan2(dirs[:, 0], dirs[:, 1])) % 360.0
+    for c0 in range(0, suns.count, SUN_PATCH_CHUNK):
+        part = [{"index": int(suns.indices[i]), "room_azimuth_deg": float(az[i]),
+                 "elevation_deg": float(el[i])} for i in range(c0, min(suns.count, c0 + SUN_PATCH_CHUNK))]
+        tid = f"sun.mf{cp['sun_mf']}.{c0 // SUN_PATCH_CHUNK:03d}"
+        tasks.append(_task(tid, "sun_patches",
+                           {"G": G, "S": S_all, "frame": frame, "z": z_cam, "suns": part,
+                            "ground": has_ground(spec), "q": cq},
+                           [str(cache / "coefficients" / f"{tid}.npz")], cache,
+                           {"room": slim, "sensors": sensor_p, "frame": frame, "z_cam": z_cam,
+                            "suns": part}, q, **common))
     return tasks
 
 

@@ -21,7 +21,7 @@ import math
 import re
 import tomllib
 import zoneinfo
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -202,6 +202,10 @@ class Daylight:
     # add that ground? None: yes for a built room with windows, no for a user's .blend
     # (which may model its own surroundings); True/False force it (see has_ground)
     ground: bool | None = None
+    # bake daylight coefficients (sky and sun patches, bundle version 2) for this weather
+    # file (EPW or TMY3, relative to the spec) or "default" (pvlib's TMY3); None: none.
+    # Left out of the spec's JSON when None, so existing hashes stay as they were
+    weather: str | None = field(default=None, metadata={"omit_if_none": True})
 
 
 @dataclass(frozen=True)
@@ -623,7 +627,8 @@ def parse_room(data: dict[str, Any], source: str = "<memory>") -> RoomSpec:
     if dt_:
         r.unknown(dt_, "daylight", {"date", "start", "step_minutes", "count", "air_density",
                                     "dust_density", "ozone_density", "beam_efficacy_lm_per_w",
-                                    "precipitable_water_cm", "ground_reflectance", "ground"})
+                                    "precipitable_water_cm", "ground_reflectance", "ground",
+                                    "weather"})
         if site is None:
             raise r.err("daylight", "a daylight schedule needs a [site] (latitude, longitude, "
                         "timezone)")
@@ -652,7 +657,7 @@ def parse_room(data: dict[str, Any], source: str = "<memory>") -> RoomSpec:
                                                         1.0, lo=0, lo_open=True, hi=10.0),
                             ground_reflectance=r.num(dt_, "daylight", "ground_reflectance", 0.2,
                                                      lo=0, hi=0.99),
-                            ground=ground)
+                            ground=ground, weather=r.str_(dt_, "daylight", "weather", None))
 
     # views ----------------------------------------------------------------------------
     views = []
@@ -880,7 +885,8 @@ def spec_to_json(spec: RoomSpec) -> dict[str, Any]:
 
     def conv(x: Any) -> Any:
         if dataclasses.is_dataclass(x):
-            return {f.name: conv(getattr(x, f.name)) for f in dataclasses.fields(x)}
+            return {f.name: conv(getattr(x, f.name)) for f in dataclasses.fields(x)
+                    if not (f.metadata.get("omit_if_none") and getattr(x, f.name) is None)}
         if isinstance(x, dict):
             return {str(k): conv(v) for k, v in sorted(x.items())}
         if isinstance(x, (list, tuple)):

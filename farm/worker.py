@@ -422,6 +422,61 @@ def task_daylight(task: dict[str, Any]) -> dict[str, Any]:
     return {"max_d": float(d.max()), "lightmap_mean": float(lm.mean())}
 
 
+def task_sky_patches(task: dict[str, Any]) -> dict[str, Any]:
+    """Daylight coefficients of sky patches: for each patch of the chunk, that patch of unit
+    radiance as the only light (``farm/skypatch.py``), one orthographic render, the ideal
+    sensors' row (raw W/m^2 per W/m^2/sr). Output ``rows`` (K, 3M) and ``patches`` (K,)."""
+    from .photometry import radiance_to_raw
+    from .skypatch import set_world_patch
+
+    p, q = task["params"], task["quality"]
+    scene = _open(task)
+    _configure(scene, task, samples=q["daylight_sensor_samples"], threshold=q["sensor_adaptive_threshold"],
+               daylight=True)
+    _set_state(scene, p["room"], on=[], sun=None)
+    masks = _ortho_setup(scene, p)
+    rows = np.zeros((len(p["patches"]), 3 * len(p["sensors"])))
+    for i, pb in enumerate(p["patches"]):
+        set_world_patch(scene, pb["bounds"], north_deg=p["north_deg"])
+        img = _render_combined(scene)
+        rows[i] = radiance_to_raw(S.disc_means(img, masks)).reshape(-1)
+    save_npz(task["outputs"][0], rows=rows, patches=np.array([pb["index"] for pb in p["patches"]]))
+    return {"patches": len(p["patches"]), "max": float(rows.max())}
+
+
+def task_sun_patches(task: dict[str, Any]) -> dict[str, Any]:
+    """Daylight coefficients of sun patches: for each of the chunk, the room's Sun lamp of
+    strength 1 W/m^2 (normal irradiance) at that sun-patch centre, no sky, one orthographic
+    render, the ideal sensors' row. Output ``rows`` (K, 3M) and ``patches`` (K,)."""
+    from . import render as R
+    from .photometry import radiance_to_raw
+
+    p, q = task["params"], task["quality"]
+    room = p["room"]
+    scene = _open(task)
+    _configure(scene, task, samples=q["daylight_sensor_samples"], threshold=q["sensor_adaptive_threshold"],
+               daylight=True)
+    _set_state(scene, room, on=[], sun=None)
+    sun_ob = scene.objects.get(room.get("sun") or "")
+    if sun_ob is None:
+        raise RuntimeError("sun-patch task but the room has no 'lightloop_sun' lamp")
+    sun_ob.hide_render = False
+    masks = _ortho_setup(scene, p)
+    rows = np.zeros((len(p["suns"]), 3 * len(p["sensors"])))
+    for i, sp in enumerate(p["suns"]):
+        R.set_sun(sun_ob, room_azimuth_deg=sp["room_azimuth_deg"], elevation_deg=sp["elevation_deg"],
+                  strength=1.0)
+        rows[i] = radiance_to_raw(S.disc_means(_render_combined(scene), masks)).reshape(-1)
+    save_npz(task["outputs"][0], rows=rows, patches=np.array([sp["index"] for sp in p["suns"]]))
+    return {"suns": len(p["suns"]), "max": float(rows.max())}
+
+
+def _render_combined(scene: Any) -> np.ndarray:
+    from . import render as R
+
+    return R.render_passes(scene)["Combined"].astype(np.float64)
+
+
 def task_selftest(task: dict[str, Any]) -> dict[str, Any]:
     """A bpy-free task for runner tests: sleeps, optionally fails, writes a tiny file."""
     p = task.get("params", {})
@@ -441,6 +496,7 @@ def task_selftest(task: dict[str, Any]) -> dict[str, Any]:
 KINDS: dict[str, Callable[[dict[str, Any]], dict[str, Any]]] = {
     "build": task_build, "scan": task_scan, "lightmap": task_lightmap, "sensor_c": task_sensor_c,
     "angles": task_angles, "view_fixtures": task_view_fixtures, "daylight": task_daylight,
+    "sky_patches": task_sky_patches, "sun_patches": task_sun_patches,
     "selftest": task_selftest,
 }
 

@@ -329,11 +329,8 @@ def run_annual(bundle: Bundle, *, weather: Weather | None = None,
     if sky.patches.count != dc.n_patches:
         raise AnnualError(f"the bundle's D_patch has {dc.n_patches} rows, Reinhart MF:{dc.sky_mf} "
                           f"{sky.patches.count}")
-    north = float(site.get("north_deg", 0.0) or 0.0)
-    if north:
-        raise AnnualError("the sky's patches are in the compass frame; a bundle whose room is "
-                          "turned (site.north_deg != 0) must carry coefficients already in that "
-                          "frame -- the farm writes them so; refusing to guess")
+    # D_patch / D_sun are indexed by compass-frame patches (the farm and the analytic room
+    # turn them into the room by site.north_deg when they bake), so the sky needs no turning
     t_sky = time.perf_counter() - t0
     D = sky.daylight(dc.D_patch, dc.D_sun)                   # (T, 3M)
     occ = occupied_hours(weather, st.days, st.hours)
