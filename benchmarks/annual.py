@@ -11,7 +11,13 @@ numbers need no bake. Printed: seconds, throughput and the ratio to the target, 
 reference run in the same process (a plain NumPy 180 x 180 mat-vec loop of the same count)
 so that runs on a loaded machine can be compared by ratio.
 
-Run:  python benchmarks/annual.py [--quick]
+The coefficient bake (``--bake ROOM``, needs bpy): the room's stage 1 (build) and a
+fraction of its daylight-coefficient tasks (one sky-patch task of 16 patches and one
+sun-patch task of 32 suns, each one orthographic render per patch) run in this process; the
+bake's coefficient part is extrapolated from their seconds per patch to every patch, and the
+wall time at 2 workers is task-seconds / 2 (the farm's local pool), said as an estimate.
+
+Run:  python benchmarks/annual.py [--quick] [--bake conference-60]
 """
 
 from __future__ import annotations
@@ -56,7 +62,11 @@ def reference_matvecs(n: int, steps: int) -> float:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="one repetition, smaller metrics grid check")
+    ap.add_argument("--bake", metavar="ROOM", help="time a fraction of ROOM's coefficient bake (bpy)")
+    ap.add_argument("--quality", default="draft")
     args = ap.parse_args(argv)
+    if args.bake:
+        return bake_fraction(args.bake, args.quality)
     print(f"lightloop annual benchmark (cpus: {os.cpu_count()}, numpy {np.__version__}; "
           "a shared machine: compare ratios)")
     t = time.perf_counter()
@@ -113,6 +123,49 @@ def main(argv=None) -> int:
          METRICS_TARGET_S)
     line("  (+ hourly lux and direct-sun lux from the coefficients)", t_lux, 500 * 8760, "pt-h")
     print(f"    sDA {m.sda:.2f}, ASE {m.ase:.2f} (a random 500 of the window room's points)")
+    return 0
+
+
+def bake_fraction(room: str, quality: str) -> int:
+    """Build ROOM, run one sky-patch and one sun-patch task, extrapolate (module doc)."""
+    import dataclasses
+    import json
+    import tempfile
+    from pathlib import Path
+
+    from lightloop.farm.plan import stage2
+    from lightloop.farm.roomspec import load_room
+    from lightloop.farm.runner import plan_bake
+    from lightloop.farm.worker import run_task
+
+    spec = load_room(room)
+    spec = spec.with_(daylight=dataclasses.replace(spec.daylight, weather="default"))
+    tmp = Path(tempfile.mkdtemp(prefix="lightloop-annual-bench-"))
+    spec_, data, q, cache, t1 = plan_bake(spec, tmp / "bundle", quality)
+    t = time.perf_counter()
+    t1["params"]["spec_data"] = data
+    run_task(t1)
+    print(f"{room}: stage 1 (build) {time.perf_counter() - t:.1f} s")
+    tasks = stage2(spec, json.loads(Path(t1["outputs"][1]).read_text()), q, cache)
+    sky = [x for x in tasks if x["kind"] == "sky_patches"]
+    sun = [x for x in tasks if x["kind"] == "sun_patches"]
+    n_sky = sum(len(x["params"]["patches"]) for x in sky)
+    n_sun = sum(len(x["params"]["suns"]) for x in sun)
+    per = {}
+    for kind, group, key in (("sky", sky, "patches"), ("sun", sun, "suns")):
+        x = group[0]
+        t = time.perf_counter()
+        run_task(x)
+        dt = time.perf_counter() - t
+        per[kind] = dt / len(x["params"][key])
+        print(f"  one {kind}-patch task: {len(x['params'][key])} patches in {dt:.1f} s "
+              f"({per[kind]:.2f} s per patch, scene load included)")
+    other = [x for x in tasks if x["kind"] not in ("sky_patches", "sun_patches")]
+    total = per["sky"] * n_sky + per["sun"] * n_sun
+    print(f"  coefficients: {n_sky} sky patches ({len(sky)} tasks) + {n_sun} sun patches "
+          f"({len(sun)} tasks): ~{total / 60:.1f} min of task-seconds, ~{total / 120:.1f} min wall "
+          f"at 2 workers (extrapolated from the 2 tasks above; target < 30 min); the room's other "
+          f"{len(other)} tasks are the ordinary bake (docs/farm.md)")
     return 0
 
 
