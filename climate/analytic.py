@@ -34,7 +34,7 @@ from typing import Callable
 
 import numpy as np
 
-from .patches import patch_index, reinhart
+from .patches import reinhart
 
 
 @dataclass(frozen=True)

@@ -69,11 +69,12 @@ def _f(x, nd=1, pct=False):
     return f"{100 * x:.{nd}f} %" if pct else f"{x:.{nd}f}"
 
 
-def section_html(out_dir: Path, report_dir: Path) -> tuple[str, str, str]:
+def section_html(out_dir: Path, report_dir: Path, *, heading: bool = True) -> tuple[str, str, str]:
     """(HTML of the section, status, key figure) from the saved run in ``out_dir``; the
-    plots are copied into ``report_dir`` (``annual_<name>.png``)."""
+    plots are copied into ``report_dir`` (``annual_<name>.png``). ``heading=False`` leaves
+    the ``<h2>`` to the caller (the report's own section heading and status badge)."""
     s = load_annual(out_dir)
-    head = f"<h2 id='annual'>{html.escape(TITLE)}</h2>"
+    head = f"<h2 id='annual'>{html.escape(TITLE)}</h2>" if heading else ""
     if s is None:
         return head + "<p class='note'>Not run yet (<code>lightloop demo --only annual</code>).</p>", \
             "pending", ""

@@ -40,10 +40,8 @@ The bundle may be ``window-toy`` / ``window-toy:NXxNY``: the analytic window roo
 
 from __future__ import annotations
 
-import datetime as _dt
 import io
 import json
-import math
 import re
 import time
 from dataclasses import dataclass, field
@@ -52,7 +50,8 @@ from typing import Any
 
 import numpy as np
 
-from ..bundle import (Bundle, DaylightCoefficients, Fixture, OutputError, Sensor, Workplane,
+from ..bundle import (LUMINANCE_WEIGHTS, Bundle, DaylightCoefficients, Fixture, OutputError, Sensor,
+                      Workplane,
                       atomic_write_files, reading_luminance, sensor_of_fixture)
 from ..climate import analytic as AN
 from ..climate.metrics import AnnualMetrics, annual_metrics, lm83_hours, target_met
@@ -62,7 +61,7 @@ from ..controller.core import Weights, cost_terms, energy_weights
 from ..controller.loop import LinearPlant, run, run_batch
 from ..controller.strategies import StrategyTrace, fixed_output, harvesting_dimmer
 from ..controller.toyroom import grid_adjacency
-from .spec import ScenarioError, _setpoint, load_scenario
+from .spec import ScenarioError, _jsonable, _setpoint, load_scenario
 
 STRATEGIES = ("law", "fixed", "harvesting")
 DAY_NAMES = ("mon", "tue", "wed", "thu", "fri", "sat", "sun")
@@ -238,7 +237,7 @@ def toy_annual_bundle(nx: int = 4, ny: int = 3, *, room: AN.WindowRoom | None = 
 
     # intensity I0 (W/sr per channel at full command) for the design illuminance
     usp = np.asarray(setpoint_u, dtype=float)
-    lum = np.array([0.2126, 0.7152, 0.0722])
+    lum = np.asarray(LUMINANCE_WEIGHTS)
     e_design = float(np.mean(E_wp_fix.sum(axis=1))) * float(usp @ lum) * 683.0   # lux at I0 = 1
     I0 = design_lux / e_design
     Csens = W @ E_floor_fix * I0                                        # (M, N) W/m^2 / rho
@@ -511,21 +510,6 @@ def _sweep_json(sw):
 # ---------------------------------------------------------------------------------------
 # outputs
 # ---------------------------------------------------------------------------------------
-def _jsonable(x):
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, (np.floating, float)):
-        v = float(x)
-        return v if math.isfinite(v) else None
-    if isinstance(x, np.integer):
-        return int(x)
-    if isinstance(x, np.ndarray):
-        return _jsonable(x.tolist())
-    return x
-
-
 def monthly_csv(res: AnnualResult) -> str:
     names = list(res.summary["strategies"])
     lines = ["month," + ",".join(f"{n}_kwh" for n in names)]
