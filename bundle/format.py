@@ -29,12 +29,16 @@ from typing import Any
 import numpy as np
 
 from .atomic import make_staging_dir, swap_in_dir
+from .daylight import DaylightCoefficients, coefficients_from, validate_coefficients
+from .daylight import MANIFEST_KEYS as _DAYLIGHT_KEYS
 from .errors import UserError
 from .schema import (Array, Field, Id, Limit, Number, Object, OneOf, Reader, Schema, Text, Vector,
                      check_pairs, unique_ids)
 
 FORMAT = "lightloop-bundle"
-VERSION = 1
+VERSION = 2
+#: versions this lightloop reads (1: without daylight coefficients, docs/bundle.md)
+READABLE_VERSIONS = (1, 2)
 CHANNELS = ("r", "g", "b")
 MANIFEST = "manifest.json"
 TRANSPORT = "transport.npz"
@@ -110,6 +114,7 @@ class Bundle(HasIds):
     angle_edges_deg: np.ndarray | None = None
     extra: dict[str, Any] = field(default_factory=dict)  # other manifest keys, kept verbatim
     path: Path | None = None
+    daylight: DaylightCoefficients | None = None  # version 2: sky/sun-patch coefficients
 
     # ---- sizes and ids -------------------------------------------------------------
     @property
@@ -173,6 +178,8 @@ class Bundle(HasIds):
         }
         if self.site is not None:
             m["site"] = dict(self.site)
+        if self.daylight is not None:
+            m.update(self.daylight.manifest())
         for k, v in self.extra.items():
             m.setdefault(k, v)
         return m
@@ -184,6 +191,8 @@ class Bundle(HasIds):
             a["angle_edges_deg"] = np.asarray(self.angle_edges_deg, dtype=np.float64)
             if self.D_by_angle is not None:
                 a["D_by_angle"] = np.asarray(self.D_by_angle, dtype=np.float64)
+        if self.daylight is not None:
+            a.update(self.daylight.arrays())
         return a
 
     def validate(self, where: str = "bundle") -> "Bundle":
@@ -218,7 +227,7 @@ _IMAGES_FIX = "; re-bake, or remove the key to drop the images"
 #: The manifest's top level (other keys are kept verbatim in ``Bundle.extra``).
 MANIFEST_SCHEMA = Schema(
     Field("format", OneOf(FORMAT)),
-    Field("version", OneOf(VERSION, fix="; re-bake the bundle or upgrade lightloop")),
+    Field("version", OneOf(*READABLE_VERSIONS, fix="; re-bake the bundle or upgrade lightloop")),
     Field("channels", OneOf(list(CHANNELS))),
     Field("room", Text(), missing="missing; give the room's name"),
     Field("fixtures", Array()),
@@ -345,6 +354,9 @@ def _check_arrays(tf: str, arr: dict[str, np.ndarray], M: int, N: int, T: int, l
             raise _err(tf, name, f"{float(a[bad]):.3g} at index {list(map(int, bad))} times "
                        f"units.lux_per_unit = {lpu:.3g} is more than the plausible {MAX_LUX:.0e} "
                        "lux; the file is damaged or mis-scaled: re-bake the bundle")
+    validate_coefficients(
+        man, arr, M, N, man["version"],
+        lambda fld, msg: _err(tf, fld[4:], msg) if fld.startswith("npz:") else _err(mf, fld, msg))
     if arr["C"].size and not np.any(arr["C"] > 0):
         raise _err(tf, "C", "all zero: no fixture reaches any sensor; check the fixtures' power "
                    "and the sensors' placement, then re-bake")
@@ -401,7 +413,7 @@ def load_bundle(path: str | os.PathLike) -> Bundle:
                              if k not in ("id", "position", "direction", "model")})
                for s in man["sensors"]]
     known = {"format", "version", "room", "channels", "fixtures", "sensors", "adjacency",
-             "times", "site", "units"}
+             "times", "site", "units", *_DAYLIGHT_KEYS}
     return Bundle(
         room=man["room"], fixtures=fixtures, sensors=sensors,
         adjacency=[(str(a), str(b)) for a, b in man["adjacency"]],
@@ -410,6 +422,7 @@ def load_bundle(path: str | os.PathLike) -> Bundle:
         C_by_angle=arr.get("C_by_angle"), D_by_angle=arr.get("D_by_angle"),
         angle_edges_deg=arr.get("angle_edges_deg"),
         extra={k: v for k, v in man.items() if k not in known}, path=p,
+        daylight=coefficients_from(man, arr),
     )
 
 

@@ -27,7 +27,7 @@ import math
 import re
 import tomllib
 import zoneinfo
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -205,13 +205,17 @@ class Daylight:
     dust_density: float = 1.0
     ozone_density: float = 1.0
     # luminous efficacy of the direct beam: None -> Perez et al. (1990) per time
-    # (farm/efficacy.py); a number fixes it (lm/W)
+    # (climate/efficacy.py); a number fixes it (lm/W)
     beam_efficacy_lm_per_w: float | None = None
     precipitable_water_cm: float = 1.0  # Solis clear sky and Perez efficacies
     ground_reflectance: float = 0.2  # the diffuse ground outside the windows
     # add that ground? None: yes for a built room with windows, no for a user's .blend
     # (which may model its own surroundings); True/False force it (see has_ground)
     ground: bool | None = None
+    # bake daylight coefficients (sky and sun patches, bundle version 2) for this weather
+    # file (EPW or TMY3, relative to the spec) or "default" (pvlib's TMY3); None: none.
+    # Left out of the spec's JSON when None, so existing hashes stay as they were
+    weather: str | None = field(default=None, metadata={"omit_if_none": True})
 
 
 @dataclass(frozen=True)
@@ -441,7 +445,10 @@ DAYLIGHT_SCHEMA = Schema(
     Field("ozone_density", Number(0, 10), 1.0),
     Field("beam_efficacy_lm_per_w", Number(0, 683, lo_open=True, unit="lm/W"), None),
     Field("precipitable_water_cm", Number(0, 10.0, lo_open=True, unit="cm"), 1.0),
-    Field("ground_reflectance", Number(0, 0.99), 0.2))
+    Field("ground_reflectance", Number(0, 0.99), 0.2),
+    # a weather file (EPW or TMY3, relative to the spec) or "default" (pvlib's TMY3): bake
+    # daylight coefficients (bundle version 2, docs/climate.md)
+    Field("weather", Text(), None))
 VIEW_SCHEMA = Schema(
     Field("name", Text(check_fn=_view_name_check)),
     Field("resolution", Resolution(), (960, 540), limit="view_pixels"),
@@ -865,7 +872,8 @@ def spec_to_json(spec: RoomSpec) -> dict[str, Any]:
 
     def conv(x: Any) -> Any:
         if dataclasses.is_dataclass(x):
-            return {f.name: conv(getattr(x, f.name)) for f in dataclasses.fields(x)}
+            return {f.name: conv(getattr(x, f.name)) for f in dataclasses.fields(x)
+                    if not (f.metadata.get("omit_if_none") and getattr(x, f.name) is None)}
         if isinstance(x, dict):
             return {str(k): conv(v) for k, v in sorted(x.items())}
         if isinstance(x, (list, tuple)):
