@@ -285,6 +285,10 @@ def _validate(man: dict[str, Any], arr: dict[str, np.ndarray], where: str) -> No
         r.read(top["site"], "site", SITE_SCHEMA)
     lpu = r.read(top["units"], "units", UNITS_SCHEMA)["lux_per_unit"]
     _check_arrays(tf, arr, len(sids), len(fids), len(top["times"]), lpu)
+    # version 2: the daylight coefficients' own keys and arrays (bundle/daylight.py)
+    validate_coefficients(
+        man, arr, len(sids), len(fids), top["version"],
+        lambda fld, msg: _err(tf, fld[4:], msg) if fld.startswith("npz:") else _err(mf, fld, msg))
 
 
 def _check_times(mf: str, times: list) -> None:
@@ -354,9 +358,6 @@ def _check_arrays(tf: str, arr: dict[str, np.ndarray], M: int, N: int, T: int, l
             raise _err(tf, name, f"{float(a[bad]):.3g} at index {list(map(int, bad))} times "
                        f"units.lux_per_unit = {lpu:.3g} is more than the plausible {MAX_LUX:.0e} "
                        "lux; the file is damaged or mis-scaled: re-bake the bundle")
-    validate_coefficients(
-        man, arr, M, N, man["version"],
-        lambda fld, msg: _err(tf, fld[4:], msg) if fld.startswith("npz:") else _err(mf, fld, msg))
     if arr["C"].size and not np.any(arr["C"] > 0):
         raise _err(tf, "C", "all zero: no fixture reaches any sensor; check the fixtures' power "
                    "and the sensors' placement, then re-bake")

@@ -38,7 +38,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from ..climate.solar import nishita_angles, solar_position, sun_lamp_euler, sun_vector
+from ..climate.solar import nishita_angles, solar_position, sun_lamp_euler, sun_vector  # noqa: F401  (the farm's solar API; climate.solar is the one implementation)
 from .photometry import LM_PER_W
 
 SUN_ANGLE_DEG = 0.526  # mean angular diameter of the sun

@@ -23,7 +23,6 @@ ALLOWED: dict[str, set[str]] = {
     "controller": {"bundle"},
     "sensor_models": {"bundle"},
     "pictures": {"bundle"},
-    "climate": {"bundle"},
     "scenario": {"bundle", "climate", "controller", "sensor_models"},
     "farm": {"", "bundle", "climate"},
     "addon": {"", "bundle", "climate", "controller", "sensor_models", "scenario", "farm", "pictures"},

@@ -9,7 +9,6 @@ import pytest
 
 from lightloop.climate import analytic as A
 from lightloop.climate import weather as W
-from lightloop.climate.patches import reinhart
 from lightloop.climate.perez import SkyCondition, sky_luminance
 from lightloop.climate.sky import annual_sky
 from lightloop.farm.validation.closed_forms import F_polygon

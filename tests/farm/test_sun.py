@@ -6,7 +6,6 @@ import math
 import zoneinfo
 
 import numpy as np
-import pandas as pd
 import pvlib
 import pytest
 
