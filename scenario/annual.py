@@ -41,7 +41,6 @@ The bundle may be ``window-toy`` / ``window-toy:NXxNY``: the analytic window roo
 from __future__ import annotations
 
 import io
-import json
 import re
 import time
 from dataclasses import dataclass, field
@@ -51,8 +50,8 @@ from typing import Any
 import numpy as np
 
 from ..bundle import (LUMINANCE_WEIGHTS, Bundle, DaylightCoefficients, Fixture, OutputError, Sensor,
-                      Workplane,
-                      atomic_write_files, reading_luminance, sensor_of_fixture)
+                      Workplane, atomic_write_files, json_dumps, reading_luminance,
+                      sensor_of_fixture)
 from ..climate import analytic as AN
 from ..climate.metrics import AnnualMetrics, annual_metrics, lm83_hours, target_met
 from ..climate.sky import AnnualSky, SunPatches, annual_sky, sun_patches
@@ -61,7 +60,7 @@ from ..controller.core import Weights, cost_terms, energy_weights
 from ..controller.loop import LinearPlant, run, run_batch
 from ..controller.strategies import StrategyTrace, fixed_output, harvesting_dimmer
 from ..controller.toyroom import grid_adjacency
-from .spec import ScenarioError, _jsonable, _setpoint, load_scenario
+from .spec import ScenarioError, load_scenario, setpoint_of
 
 STRATEGIES = ("law", "fixed", "harvesting")
 DAY_NAMES = ("mon", "tue", "wed", "thu", "fri", "sat", "sun")
@@ -554,7 +553,7 @@ def write_annual(res: AnnualResult, out_dir, *, plots: bool = True) -> Path:
         raise AnnualError(f"--out {out}: exists and is not a directory")
     out.mkdir(parents=True, exist_ok=True)
     files: dict[str, bytes | str] = {
-        "summary.json": json.dumps(_jsonable(res.summary), indent=1) + "\n",
+        "summary.json": json_dumps(res.summary),
         "monthly.csv": monthly_csv(res), "hourly.npz": hourly_npz(res)}
     if plots:
         from . import annual_plots as AP
@@ -584,7 +583,7 @@ def run_annual_scenario(path, *, weather: str | None = None, bundle: str | None 
                           f"--weather: {e}") from None
     value = bundle if bundle is not None else scn.bundle
     b = open_annual_bundle(value, (lambda v: Path(v)) if bundle is not None else scn.resolve, w)
-    usp = _setpoint(scn, b)
+    usp = setpoint_of(scn, b)
     notes = []
     if scn.schedule:
         notes.append("the scenario's weight schedule is a day's; the annual run uses its base "
