@@ -43,7 +43,7 @@ def test_version_1_is_still_read(tmp_path):
     assert c.daylight is None and np.array_equal(c.C, b.C)
     man["version"] = 3
     (p / "manifest.json").write_text(json.dumps(man))
-    with pytest.raises(BundleError, match="reads versions 1, 2, got 3"):
+    with pytest.raises(BundleError, match=r"version.: expected one of \[1, 2\], got 3; re-bake the bundle or upgrade"):
         load_bundle(p)
 
 

@@ -2,6 +2,7 @@
 two-phase method (rfluxmtx daylight coefficients, dctimestep), and the sky's and the sun's
 discretisation errors measured against the continuous sky and the exact sun."""
 
+import time
 from dataclasses import replace
 
 import numpy as np
@@ -65,7 +66,9 @@ def rflux(radiance, tmp_path_factory):
     _scene(d)
     pts = "\n".join(f"{x} {y} {z} 0 0 1" for x, y, z in POINTS)
     runs = []
-    for _ in range(2):
+    for i in range(2):
+        if i:  # Radiance seeds -u+ sampling from the clock's seconds: two runs in the same
+            time.sleep(1.05 - time.time() % 1.0)  # second would be the same run, not two
         out = radiance(["rfluxmtx", "-I+", "-u+", "-ab", 1, "-ad", 200000, "-lw", 1e-7, "-",
                         d / "sky.rad", d / "room.rad"], input=pts, cwd=d)
         runs.append(np.array(out.split("\n\n", 1)[1].split(), float)
@@ -87,7 +90,10 @@ def test_coefficients_match_rfluxmtx_within_its_noise(rflux):
     z = (m - ours)[big] / (c * np.sqrt(ours[big]))
     assert np.sqrt(np.mean(z ** 2)) < 2.0 and np.max(np.abs(z)) < 5.0
     assert np.median(np.abs(m[big] / ours[big] - 1)) < 0.01
-    assert m.sum(axis=0) == pytest.approx(ours.sum(axis=0), rel=3e-3)   # every patch together
+    # every patch together: within 4 sigma of the sum's noise (each patch's variance is
+    # c^2 x its coefficient, as above) plus 0.1 % for the two models' patch-edge handling
+    tot, sig = ours.sum(axis=0), c * np.sqrt(ours.sum(axis=0))
+    assert np.all(np.abs(m.sum(axis=0) - tot) <= 4 * sig + 1e-3 * tot), (m.sum(axis=0), tot, sig)
     assert np.all(m[~(ours > 0)] < 1e-3)                               # nothing where we see nothing
 
 
