@@ -96,7 +96,7 @@ def add_commands(subparsers) -> None:
     p.add_argument("--quality", default="draft", help="bake quality: draft|preview|final "
                    "(default draft: whole demo < 25 min cold on 2 cores; higher = less noise)")
     p.add_argument("--only", default=None,
-                   help="comma list of parts: exp1,exp2,exp3,exp4,sweep,shade,video (default: all)")
+                   help="comma list of parts: exp1,exp2,exp3,exp4,annual,sweep,shade,video (default: all)")
     p.add_argument("--workers", type=int, default=None, help="bake worker processes")
     p.add_argument("--force", action="store_true",
                    help="write into an --out folder that holds files lightloop did not write")

@@ -10,6 +10,7 @@ titles, which room each needs, the experiment the video shows and the weight-swe
 from __future__ import annotations
 
 from ..scenario import paper
+from .annual import TITLE as ANNUAL_TITLE
 from ..scenario.paper import (ENERGY_WINDOW, EXP4, EXP4_TWIN_EFFECTS, ITERATIONS,  # noqa: F401
                               UNIFORM_SETPOINT)
 from ..scenario.paper import DARK_ROOM as INITIAL_U  # noqa: F401
@@ -20,7 +21,7 @@ EXPERIMENTS: tuple[Experiment, ...] = tuple(r for r in paper.RUNS if r.group != 
 BY_KEY: dict[str, Experiment] = {e.key: e for e in EXPERIMENTS}
 
 #: Sections of the demo, in the order they run (see docs/demo.md, "Order").
-SECTIONS = ("exp4", "exp1", "exp3", "video", "sweep", "shade", "exp2")
+SECTIONS = ("exp4", "annual", "exp1", "exp3", "video", "sweep", "shade", "exp2")
 #: The experiment the video shows (the paper's recommended design, Exp-1e with aUb = 0.001).
 VIDEO_EXPERIMENT = "exp1e-0.001"
 SECTION_TITLES = {
@@ -28,6 +29,7 @@ SECTION_TITLES = {
     "video": "Day-long video (fixed camera)",
     "sweep": "Weight sweep: energy vs non-uniformity vs setpoint error",
     "shade": "Daylight what-if: Exp-1e with the daylight scaled",
+    "annual": ANNUAL_TITLE,
 }
 
 #: Weight sweep grid (alpha_Uc fixed at 1 as in Exp-1d..1f).

@@ -25,7 +25,7 @@ from ..bundle import BundleError, atomic_write_text, load_bundle, reading_lumina
 from ..pictures import bases, falsecolor, isolux
 from ..scenario.daylight import daylight_verdict
 from . import experiments as X
-from . import images, metrics, plots
+from . import annual, images, metrics, plots
 from .shade import SHADE_A_UB, load_shade, shade_objectives
 from .state import load_state
 from .sweep import load_sweep, sweep_objectives
@@ -753,6 +753,15 @@ class Page:
             f"{lb} {obj['energy_pct'][k, 0]:.0f} %" for k, lb in enumerate(obj["labels"]))))
         return "\n".join(h)
 
+    def sec_annual(self) -> str:
+        d = self.out / "runs" / "annual"
+        h, st = self.batch_head("annual", annual.load_annual(d) is not None)
+        if annual.load_annual(d) is None:
+            return "\n".join(h)
+        body, _, figure = annual.section_html(d, self.rep, heading=False)
+        self.summary.append(("annual", st, figure))
+        return "\n".join(h + [body])
+
     def header(self) -> str:
         s = self.state
         li = []
@@ -834,6 +843,8 @@ def build_report(out: str | Path) -> Path:
             body.append(pg.sec_sweep())
         elif sec == "shade":
             body.append(pg.sec_shade())
+        elif sec == "annual":
+            body.append(pg.sec_annual())
     text = pg.header() + "\n".join(body) + "\n</body></html>\n"
     path = pg.rep / "index.html"
     atomic_write_text(path, text)

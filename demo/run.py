@@ -24,7 +24,7 @@ from typing import Any, Callable
 
 from ..bundle import Bundle
 from . import experiments as X
-from . import metrics, pipeline, report, runs, shade, sweep, video
+from . import annual, metrics, pipeline, report, runs, shade, sweep, video
 from .state import State
 
 QUALITIES = ("draft", "preview", "final")
@@ -150,6 +150,9 @@ class Demo:
         b, src, note = self.bundle("conference-60")
         shade.run_shade(b, self.runs_dir / "shade", source=src, note=note, progress=self.say)
         return f"{len(shade.SHADE_TAUS)} screens x {len(shade.shade_weights())} settings"
+
+    def sec_annual(self) -> str:
+        return annual.run_annual_demo(self.runs_dir / "annual", progress=self.say)
 
 
 def run_demo(out: str | Path = "out", quality: str = "draft", only: Any = None,
