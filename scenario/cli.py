@@ -22,7 +22,7 @@ import math
 import sys
 import warnings
 
-from ..bundle import claim_file, claim_files, load_bundle
+from ..bundle import claim_file, claim_files, claim_folder, load_bundle
 from ..bundle.progress import terminal
 from ..sensor_models.cli import effect_names, load_params
 from ..sensor_models.effects import EffectError
@@ -96,6 +96,8 @@ def add_commands(subparsers) -> None:
     p.add_argument("--no-sweep", action="store_true", help="skip the weight sweep over the year")
     p.add_argument("--no-plots", action="store_true", help="write no PNG plots")
     p.add_argument("-q", "--quiet", action="store_true", help="print nothing on success")
+    p.add_argument("--force", action="store_true",
+                   help="write into an --out folder that holds files lightloop did not write")
     p.set_defaults(func=_annual)
 
 
@@ -157,9 +159,13 @@ def _annual(args: argparse.Namespace) -> int:
     from .annual import run_annual_scenario, write_annual
 
     say = (lambda m: None) if args.quiet else (lambda m: print(m, flush=True))
+    # the folder is refused before the year runs: in a bundle, unwritable, or holding files
+    # lightloop did not write (bundle/outputs.py)
+    claim = claim_folder(args.out, command="annual", marker="hourly.npz", force=args.force)
     res = run_annual_scenario(args.scenario, weather=args.weather, bundle=args.bundle,
                               sweep=False if args.no_sweep else None, progress=say)
-    out = write_annual(res, args.out, plots=not args.no_plots)
+    with claim:
+        out = write_annual(res, args.out, plots=not args.no_plots)
     if not args.quiet:
         s = res.summary
         lines = [f"{res.room}: {s['schedule']['occupied_hours']} occupied hours of "

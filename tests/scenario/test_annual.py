@@ -155,3 +155,24 @@ def test_a_version_1_bundle_is_refused(tmp_path, capsys):
     save_bundle(make_toy_bundle(2, 2, n_times=4, floor_res=10), tmp_path / "b")
     assert main(["annual", str(scn), "--bundle", str(tmp_path / "b"), "--out", str(tmp_path / "o")]) == 2
     assert "no daylight coefficients" in capsys.readouterr().err
+
+
+def test_lightloop_annual_never_replaces_a_users_files(tmp_path, capsys):
+    """--out holding a file lightloop did not write is refused before the year runs (exit 2,
+    one line, the file untouched); a rerun into its own folder is fine; --force writes."""
+    scn = tmp_path / "a.toml"
+    scn.write_text('bundle = "window-toy:2x2"\n[annual]\ndays = ["mon"]\nhours = ["09:00", '
+                   '"10:00"]\nsweep = false\n')
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "notes.txt").write_text("mine")
+    assert main(["annual", str(scn), "--out", str(out), "-q", "--no-plots"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "did not write" in err and "--force" in err
+    assert sorted(p.name for p in out.iterdir()) == ["notes.txt"]
+    assert (out / "notes.txt").read_text() == "mine"
+    assert main(["annual", str(scn), "--out", str(out), "-q", "--no-plots", "--force"]) == 0
+    assert (out / "notes.txt").read_text() == "mine" and (out / "summary.json").is_file()
+    mine = tmp_path / "own"
+    for _ in range(2):  # its own folder: a rerun replaces its own files
+        assert main(["annual", str(scn), "--out", str(mine), "-q", "--no-plots"]) == 0
