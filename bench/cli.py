@@ -15,7 +15,7 @@ import importlib.util
 import sys
 from pathlib import Path
 
-from ..bundle.errors import UserError
+from ..bundle import UserError, claim_folder
 from .client import BenchClient, BenchClientError
 from .controllers import BUILTIN
 from .leaderboard import write_leaderboard
@@ -39,6 +39,8 @@ def add_commands(subparsers) -> None:
                                     "bundles; alone: its default test case)")
     p.add_argument("--out", default="out/report/bench", help="output folder (default %(default)s)")
     p.add_argument("--step", type=float, help="communication step in s (default: the law's tick)")
+    p.add_argument("--force", action="store_true",
+                   help="write into an --out folder that holds files lightloop did not write")
     p.set_defaults(func=_bench)
 
 
@@ -78,6 +80,9 @@ def _bench(args) -> int:
         if not Path(s).is_file():
             raise BenchError(f"--scenarios: no scenario file {s}")
     srv_args = ([args.bundle] if args.bundle else []) + [x for s in scns for x in ("--scenario", s)]
+    # the folder is refused before any run: in a bundle, unwritable, or holding files lightloop
+    # did not write (bundle/outputs.py)
+    claim = claim_folder(args.out, command="bench", marker="leaderboard.json", force=args.force)
     results = []
     try:
         with ServerProcess(srv_args) as srv, BenchClient(srv.url) as client:
@@ -95,7 +100,8 @@ def _bench(args) -> int:
         raise BenchError(str(e)) from None
     except BenchClientError as e:
         raise BenchError(f"a controller's request was refused: {e}") from None
-    page = write_leaderboard(args.out, results)
+    with claim:
+        page = write_leaderboard(args.out, results)
     print(f"wrote {page} (and leaderboard.json, one PNG per test case)", file=sys.stdout)
     return 0
 
