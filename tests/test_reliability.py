@@ -2,7 +2,7 @@
 no traceback, and nothing the user had changed.
 
 The table drives ``bake``, ``farm doctor``, ``simulate``, ``twin``, ``calibrate``,
-``validate``, ``demo`` and ``report`` with malformed, wrong-type, out-of-range, non-finite,
+``validate``, ``demo``, ``report``, ``annual``, ``serve`` and ``bench`` with malformed, wrong-type, out-of-range, non-finite,
 huge, empty and binary inputs, unwritable outputs and outputs that already exist (a user's
 file, a bundle). Each case runs ``lightloop`` in-process (``cli.main``) and asserts
 
@@ -115,6 +115,9 @@ def ws(tmp_path_factory):
     (w / "s_type.toml").write_text('bundle = "bundle"\n' + scn.replace("iterations = 2", 'iterations = "x"'))
     (w / "s_huge.toml").write_text('bundle = "toy:200x200"\n' + scn)
     (w / "s_nan.toml").write_text('bundle = "bundle"\n' + scn + "[noise]\nstd = nan\n")
+    year = '[annual]\ndays = ["mon"]\nhours = ["09:00", "10:00"]\nsweep = false\n'
+    (w / "a_scn.toml").write_text('bundle = "window-toy:2x2"\n' + year)
+    (w / "a_bad.toml").write_text('bundle = "window-toy:2x2"\n' + year + "dayz = 1\n")
 
     # a measurement log lightloop wrote, and a user's own files lightloop must never replace
     assert main(["twin", str(w / "bundle"), "--out", str(w / "log.csv"), "--no-controller",
@@ -239,9 +242,24 @@ CASES = [
     ("report-no-runs", ["report", "--out", f"{W}/user"], "runs"),
     ("report-bundle", ["report", "--out", f"{W}/bundle"], "runs"),
     ("report-existing", ["report", "--out", f"{W}/fake_demo"], "report"),
+    # annual: the scenario's [annual] table and the output folder, before the year runs
+    ("annual-missing-scenario", ["annual", f"{W}/nope.toml", "--out", f"{W}/a"], "nope.toml"),
+    ("annual-bad-key", ["annual", f"{W}/a_bad.toml", "--out", f"{W}/a"], "annual.dayz"),
+    ("annual-bad-weather", ["annual", f"{W}/a_scn.toml", "--out", f"{W}/a", "--weather", f"{W}/binary.csv"], "binary.csv"),
+    ("annual-existing", ["annual", f"{W}/a_scn.toml", "--out", f"{W}/user"], "did not write"),
+    ("annual-into-bundle", ["annual", f"{W}/a_scn.toml", "--out", f"{W}/bundle/a"], "bundle"),
+    ("annual-unwritable", ["annual", f"{W}/a_scn.toml", "--out", f"{RO}/a"], "--out"),
+    # serve and bench: refused before a server starts
+    ("serve-missing-bundle", ["serve", f"{W}/nope"], "nope"),
+    ("serve-damaged-bundle", ["serve", f"{W}/bin_bundle"], "manifest.json"),
+    ("serve-open-host-no-token", ["serve", f"{W}/bundle", "--host", "0.0.0.0"], "--token-file"),
+    ("bench-no-controller", ["bench", "--controllers", ",", "--bundle", f"{W}/bundle"], "--controllers"),
+    ("bench-unknown-controller", ["bench", "--controllers", "magic", "--bundle", f"{W}/bundle"], "magic"),
+    ("bench-existing", ["bench", "--bundle", f"{W}/bundle", "--out", f"{W}/user"], "did not write"),
 ]
-#: every command the issue names is driven by the table
-COMMANDS = {"bake", "farm", "simulate", "twin", "calibrate", "validate", "demo", "report"}
+#: every command the issue names is driven by the table (and the later annual, serve, bench)
+COMMANDS = {"bake", "farm", "simulate", "twin", "calibrate", "validate", "demo", "report",
+            "annual", "serve", "bench"}
 
 
 def test_the_table_drives_every_command():
