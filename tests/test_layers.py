@@ -133,3 +133,19 @@ def test_the_layer_test_fails_on_a_forbidden_import(tmp_path, where, line, why):
     target.write_text(text, encoding="utf-8")
     found = violations(tmp_path)
     assert len(found) == 1 and found[0].startswith(where) and why in found[0], found
+
+
+def test_docs_architecture_table_is_the_allowed_imports():
+    """docs/architecture.md's table of floors says what ALLOWED enforces, row for row."""
+    import re
+
+    rows = {}
+    for line in (ROOT / "docs" / "architecture.md").read_text(encoding="utf-8").splitlines():
+        m = re.match(r"\|\s*[\w ]+\|\s*`(\w+)/`\s*\|([^|]*)\|", line)
+        if m:
+            names = set(re.findall(r"`(\w+)`", m.group(2)))
+            rows[m.group(1)] = {"" if n == "lightloop" else n for n in names}
+    packages = {p for p in ALLOWED if p != "__init__"}
+    assert set(rows) == packages
+    for pkg in packages:
+        assert rows[pkg] == ALLOWED[pkg], pkg
