@@ -20,10 +20,8 @@ channels. Views (each a JSON-serialisable dict entry, plotted by :func:`plot`):
   of the predicted reading (latency shows as a peak at a positive lag).
 
 :func:`structure_tests` fits generic, library-free models to the residual on the training
-rows and measures what they explain on the held-out rows: a smooth time trend, a linear
-function of the current and previous commands, a cubic in the predicted level, and a step.
-:func:`noise_floor` estimates the sensor noise from differences of consecutive residuals
-within runs of identical commands (robust median absolute deviation).
+rows and measures what they explain on the held-out rows (:mod:`.findings` turns them
+into located findings). The noise floor is :mod:`.noise`'s.
 """
 
 from __future__ import annotations
@@ -65,23 +63,6 @@ def acf(R: np.ndarray, segs: list[tuple[int, int]], max_lag: int = MAX_LAG) -> t
     return num / np.maximum(den, 1e-300)[:, None], n
 
 
-def noise_floor(R: np.ndarray, U: np.ndarray) -> float | None:
-    """Noise std from residual differences within runs of identical commands (MAD / sqrt 2).
-
-    Differences that are exactly zero (a clipped reading) are left out. None when the log
-    has fewer than 20 repeated commands.
-    """
-    same = np.all(U[1:] == U[:-1], axis=1)
-    if same.sum() < 20:
-        return None
-    d = (R[1:] - R[:-1])[same].ravel()
-    d = d[d != 0.0]
-    if d.size < 20:
-        return None
-    mad = float(np.median(np.abs(d - np.median(d))))
-    return 1.4826 * mad / math.sqrt(2.0)
-
-
 def _binned(x: np.ndarray, r: np.ndarray, edges: np.ndarray) -> tuple[list, list, list]:
     idx = np.clip(np.searchsorted(edges, x, side="right") - 1, 0, len(edges) - 2)
     centres, means, counts = [], [], []
@@ -110,7 +91,7 @@ def _channel_of(cols: np.ndarray) -> np.ndarray:
     return cols % 3
 
 
-def diagnose(fitter: Fitter, specs: dict[str, dict], *, light: np.ndarray | None = None) -> dict[str, Any]:
+def diagnose(fitter: Fitter, specs: dict[str, dict], *, noise_floor: float | None = None) -> dict[str, Any]:
     """All residual views for the model ``specs`` (library effects), JSON-serialisable."""
     d = fitter.data
     ctx = fitter.ctx
@@ -177,28 +158,7 @@ def diagnose(fitter: Fitter, specs: dict[str, dict], *, light: np.ndarray | None
     }
     # vs incidence angle
     if ctx.C_by_angle is not None:
-        from .model import SensorModel
-
-        lib = [{"name": n, "params": p} for n, p in specs.items() if not n == "step_change"]
-        m = SensorModel(ctx, [s for s in lib if s["name"] in ("latency", "dimming_curve", "thermal_droop")],
-                        checked=True)
-        L = d.U
-        for e in m._stage(0, 40):
-            L = e.forward(L, m.params[e.name], d.t, ctx)
-        prof = {}
-        for k in range(3):
-            sel = ch == k
-            Zb = np.stack([(L @ ctx.C_by_angle[b].T)[:, cols[sel]].ravel()
-                           for b in range(ctx.C_by_angle.shape[0])], axis=1)
-            r = R[:, sel].ravel()
-            A = Zb
-            B = A.shape[1]
-            # neighbouring bands are nearly collinear: penalise curvature of the profile
-            D2 = np.diff(np.eye(B), 2, axis=0)
-            lam = 1e-2 * np.trace(A.T @ A) / B
-            beta = np.linalg.solve(A.T @ A + lam * (D2.T @ D2) + 1e-9 * lam * np.eye(B), A.T @ r)
-            prof[CHANNELS[k]] = beta.tolist()
-        out["vs_angle"] = {"theta_deg": ctx.theta_deg.tolist(), "beta": prof}
+        out["vs_angle"] = angle_profile(fitter, specs, R)
     # whiteness: ACF within held-out blocks, Ljung-Box per channel
     segs = segments(test)
     rho, n = acf(R, segs)
@@ -223,62 +183,210 @@ def diagnose(fitter: Fitter, specs: dict[str, dict], *, light: np.ndarray | None
         den = math.sqrt(float((a ** 2).sum() * (b ** 2).sum())) or 1.0
         xc.append(float((a * b).sum() / den))
     out["xcorr_dpred"] = {"lags": list(range(-5, 6)), "corr": xc}
-    out["noise_floor"] = noise_floor(R, d.U)
+    out["noise_floor"] = noise_floor
     return out
+
+
+def angle_profile(fitter: Fitter, specs: dict[str, dict], R: np.ndarray,
+                  rows: np.ndarray | None = None) -> dict[str, Any]:
+    """Least-squares coefficients ``beta_b`` of the residual on each angle band's share of
+    the reading, ``z_b = C_by_angle[b] l`` (l the model's fixture light), per colour channel,
+    with a small curvature penalty across bands (neighbouring bands are nearly collinear)."""
+    ctx, cols = fitter.ctx, fitter.cols
+    L = fitter.stage_output(specs, "command")
+    r_ = np.arange(len(L)) if rows is None else rows
+    ch = _channel_of(cols)
+    prof = {}
+    for k in range(3):
+        sel = ch == k
+        Zb = np.stack([(L[r_] @ ctx.C_by_angle[b].T)[:, cols[sel]].ravel()
+                       for b in range(ctx.C_by_angle.shape[0])], axis=1)
+        beta = _angle_solve(Zb, R[r_][:, sel].ravel())
+        prof[CHANNELS[k]] = beta.tolist()
+    return {"theta_deg": ctx.theta_deg.tolist(), "beta": prof}
+
+
+def _angle_solve(A: np.ndarray, r: np.ndarray) -> np.ndarray:
+    B = A.shape[1]
+    D2 = np.diff(np.eye(B), 2, axis=0)
+    lam = 1e-2 * np.trace(A.T @ A) / B
+    return np.linalg.solve(A.T @ A + lam * (D2.T @ D2) + 1e-9 * max(lam, 1e-300) * np.eye(B), A.T @ r)
 
 
 # ---------------------------------------------------------------------------------------
 # generic structure tests (library-free) for the honesty check
 # ---------------------------------------------------------------------------------------
 def _fit_eval(X: np.ndarray, R: np.ndarray, train: np.ndarray, test: np.ndarray,
-              ridge: float = 1e-6) -> tuple[float, float]:
-    """Fit R ~ X on train rows (ridge), return (fraction of held-out SSE explained, z)."""
+              ridge: float = 1e-6) -> tuple[float, float, np.ndarray, np.ndarray]:
+    """Fit R ~ X on train rows (ridge); (fraction of held-out SSE explained, z, W, the
+    held-out residual after it)."""
     A = X[train]
     lam = ridge * max(np.trace(A.T @ A) / A.shape[1], 1e-300)
     W = np.linalg.solve(A.T @ A + lam * np.eye(A.shape[1]), A.T @ R[train])
     Rn = R[test] - X[test] @ W
     sse0 = float((R[test] ** 2).sum())
-    return 1.0 - float((Rn ** 2).sum()) / max(sse0, 1e-300), heldout_z(R[test], Rn)
+    return 1.0 - float((Rn ** 2).sum()) / max(sse0, 1e-300), heldout_z(R[test], Rn), W, Rn
 
 
-def structure_tests(fitter: Fitter, specs: dict[str, dict]) -> dict[str, dict[str, float]]:
-    """What generic models explain of the held-out residual (fraction of SSE, z)."""
+def periodogram_peak(R: np.ndarray, t: np.ndarray, U: np.ndarray) -> dict[str, float] | None:
+    """The strongest period of the residual that the commands do not share.
+
+    Uniformly spaced logs only (the median spacing; rows off it are skipped). Power per
+    frequency is summed over channels; frequencies where the commands' own power is more
+    than a tenth of its peak are excluded (a response to the commands is not "unrelated")."""
+    if len(t) < 32:
+        return None
+    dt = float(np.median(np.diff(t)))
+    if not dt > 0 or np.mean(np.abs(np.diff(t) - dt) <= 1e-6 * dt) < 0.9:
+        return None
+    x = R - R.mean(axis=0)
+    n = len(x)
+    Fr = np.abs(np.fft.rfft(x, axis=0)) ** 2
+    Fu = np.abs(np.fft.rfft(U - U.mean(axis=0), axis=0)) ** 2
+    f = np.fft.rfftfreq(n, dt)
+    pr = Fr.sum(axis=1)
+    pu = Fu.sum(axis=1)
+    lo = max(3, int(n * dt / max(t[-1] - t[0], dt) * 3))   # at least ~3 periods in the log
+    ok = np.zeros(len(f), bool)
+    ok[lo:] = True
+    ok &= pu <= 0.1 * max(float(pu[lo:].max()) if pu[lo:].size else 0.0, 1e-300)
+    if not ok.any():
+        return None
+    i = int(np.flatnonzero(ok)[np.argmax(pr[ok])])
+    bg = float(np.median(pr[ok])) or 1e-300
+    return {"frequency_hz": float(f[i]), "power_ratio": float(pr[i] / bg)}
+
+
+def structure_tests(fitter: Fitter, specs: dict[str, dict], *, with_predictions: bool = False):
+    """What generic models explain of the held-out residual (fraction of SSE, z), each
+    with what it needs to be located (:mod:`.findings`). With ``with_predictions``, also
+    {test: (T, K) the residual it predicts on every row, fitted on the training rows}."""
+    from .faults import scan_window
+
     d = fitter.data
     R = fitter.residual(specs)
     P = fitter.predict(specs)[:, fitter.cols]
     tr, te = d.train, d.test
     tau = 2 * (d.t - d.t[0]) / max(d.t[-1] - d.t[0], 1e-9) - 1
-    out = {}
+    sse0 = float((R[te] ** 2).sum())
+    out: dict[str, dict[str, Any]] = {}
+    preds: dict[str, np.ndarray] = {}
     # smooth time trend: Legendre degree 0..6 per channel
     X = np.polynomial.legendre.legvander(tau, 6)
-    f, z = _fit_eval(X, R, tr, te)
-    out["time_trend"] = {"explained": f, "z": z}
+    f, z, W, Rn = _fit_eval(X, R, tr, te)
+    preds["time_trend"] = X @ W
+    out["time_trend"] = {"explained": f, "z": z,
+                         "per_channel": (((R[te] ** 2) - Rn ** 2).sum(0) / max(sse0, 1e-300)).tolist()}
     # linear in current and previous commands (all channels share the design)
     Up = np.vstack([np.zeros((1, d.U.shape[1])), d.U[:-1]])
     X = np.c_[np.ones(len(d.t)), d.U, Up]
-    f, z = _fit_eval(X, R, tr, te, ridge=1e-3)
-    out["inputs"] = {"explained": f, "z": z}
+    f, z, W, Rn = _fit_eval(X, R, tr, te, ridge=1e-3)
+    preds["inputs"] = X @ W
+    # share per command column c: the held-out SSE its terms (current + previous) explain
+    n3 = d.U.shape[1]
+    contrib = np.zeros(n3)
+    for c in range(n3):
+        part = np.outer(X[te][:, 1 + c], W[1 + c]) + np.outer(X[te][:, 1 + n3 + c], W[1 + n3 + c])
+        contrib[c] = float(((R[te] ** 2) - (R[te] - part) ** 2).sum())
+    out["inputs"] = {"explained": f, "z": z, "per_command": (contrib / max(sse0, 1e-300)).tolist(),
+                     "per_channel": (((R[te] ** 2) - Rn ** 2).sum(0) / max(sse0, 1e-300)).tolist()}
     # cubic in predicted level, per channel
-    ex_sse, base_sse, Rn_all = 0.0, 0.0, np.zeros_like(R[te])
+    Rn_all = np.zeros_like(R[te])
+    preds["level"] = np.zeros_like(R)
     for i in range(R.shape[1]):
         p = P[:, i]
         s = max(float(np.std(p)), 1e-12)
         x = (p - p.mean()) / s
         Xi = np.c_[np.ones_like(x), x, x ** 2, x ** 3]
-        A = Xi[tr]
-        w = np.linalg.lstsq(A, R[tr, i], rcond=None)[0]
+        w = np.linalg.lstsq(Xi[tr], R[tr, i], rcond=None)[0]
         Rn_all[:, i] = R[te, i] - Xi[te] @ w
-    sse0 = float((R[te] ** 2).sum())
+        preds["level"][:, i] = Xi @ w
     out["level"] = {"explained": 1.0 - float((Rn_all ** 2).sum()) / max(sse0, 1e-300),
-                    "z": heldout_z(R[te], Rn_all)}
+                    "z": heldout_z(R[te], Rn_all),
+                    "per_channel": (((R[te] ** 2) - Rn_all ** 2).sum(0) / max(sse0, 1e-300)).tolist()}
     # a step at one time (closed form over training rows)
     from .fitting import PROBES
 
     trial = PROBES["step_change"].screen(fitter, specs)
     Rn = fitter.residual(trial)
+    preds["step"] = R - Rn
     out["step"] = {"explained": 1.0 - float((Rn[te] ** 2).sum()) / max(sse0, 1e-300),
-                   "z": heldout_z(R[te], Rn[te]), "t_c": trial["step_change"]["t_c"]}
-    return out
+                   "z": heldout_z(R[te], Rn[te]), "t_c": trial["step_change"]["t_c"],
+                   "amplitude": trial["step_change"]["amplitude"]}
+    # a window on one sensor (located on all rows; judged on the held-out rows inside it)
+    best = None
+    ctx = fitter.ctx
+    Pr = fitter.stage_output(specs, "reading")[:, fitter.cols]
+    for m in sorted({int(c) // 3 for c in fitter.cols}):
+        k = [int(fitter.pos[3 * m + j]) for j in range(3)]
+        res = scan_window(R[:, k], Pr[:, k])
+        if res and (best is None or res[0] > best[0]):
+            best = (res[0], m, res[1], res[2], res[3], k)
+    if best is not None:
+        _, m, a, b, fac, k = best
+        on = np.zeros(len(d.t), bool)
+        on[a:b] = True
+        # factors from the training rows inside the window, judged on held-out rows
+        Rn = R[te].copy()
+        ftr = np.ones(3)
+        preds["window"] = np.zeros_like(R)
+        for j, kk in enumerate(k):
+            sel = on & tr
+            den = float((Pr[sel, kk] ** 2).sum())
+            ftr[j] = 1.0 + (float((R[sel, kk] * Pr[sel, kk]).sum()) / den if den > 0 else 0.0)
+            Rn[:, kk] = R[te, kk] - (ftr[j] - 1.0) * Pr[te, kk] * on[te]
+            preds["window"][:, kk] = (ftr[j] - 1.0) * Pr[:, kk] * on
+        t = d.t
+        out["window"] = {"explained": 1.0 - float((Rn ** 2).sum()) / max(sse0, 1e-300),
+                         "z": heldout_z(R[te], Rn), "sensor": ctx.sensor_ids[m],
+                         "t_on": float(t[a]) if a == 0 else float(0.5 * (t[a - 1] + t[a])),
+                         "t_off": float(t[-1]) if b >= len(t) else float(0.5 * (t[b - 1] + t[b])),
+                         "factor": fac.tolist()}
+    # incidence angle: residual on each band's share of the reading, per colour channel
+    if ctx.C_by_angle is not None:
+        L = fitter.stage_output(specs, "command")
+        ch = _channel_of(fitter.cols)
+        Rn = R[te].copy()
+        beta = {}
+        preds["angle"] = np.zeros_like(R)
+        for kc in range(3):
+            sel = np.flatnonzero(ch == kc)
+            Zb = np.stack([(L @ ctx.C_by_angle[b].T)[:, fitter.cols[sel]] for b in range(ctx.C_by_angle.shape[0])], axis=-1)
+            bt = _angle_solve(Zb[tr].reshape(-1, Zb.shape[-1]), R[tr][:, sel].ravel())
+            Rn[:, sel] = R[te][:, sel] - Zb[te] @ bt
+            preds["angle"][:, sel] = Zb @ bt
+            beta[CHANNELS[kc]] = bt.tolist()
+        out["angle"] = {"explained": 1.0 - float((Rn ** 2).sum()) / max(sse0, 1e-300),
+                        "z": heldout_z(R[te], Rn), "theta_deg": ctx.theta_deg.tolist(), "beta": beta}
+    # a period the commands do not share
+    pk = periodogram_peak(R, d.t, d.U)
+    if pk is not None:
+        w = 2 * np.pi * pk["frequency_hz"] * d.t
+        X = np.c_[np.ones_like(w), np.sin(w), np.cos(w)]
+        f, z, W, Rn = _fit_eval(X, R, tr, te)
+        preds["periodic"] = X @ W
+        amp = np.hypot(W[1], W[2])
+        out["periodic"] = {"explained": f, "z": z, **pk, "amplitude": amp.tolist(),
+                           "span": _active_span(d.t, X[:, 1:], R, W[1:])}
+    return (out, preds) if with_predictions else out
+
+
+def _active_span(t: np.ndarray, S: np.ndarray, R: np.ndarray, W: np.ndarray) -> list[float]:
+    """Where a fitted sinusoid is present: windows of ~3 periods in which its least-squares
+    amplitude is above half its largest; [t_first, t_last]."""
+    n = len(t)
+    win = max(8, n // 40)
+    pat = S @ W                                  # (T, K) the fitted oscillation
+    score = []
+    for a in range(0, n - win + 1, max(1, win // 2)):
+        p = pat[a:a + win]
+        den = float((p ** 2).sum())
+        score.append((a, float((R[a:a + win] * p).sum()) / den if den > 0 else 0.0))
+    if not score:
+        return [float(t[0]), float(t[-1])]
+    mx = max(s for _, s in score)
+    on = [a for a, s in score if s > 0.5 * mx]
+    return [float(t[min(on)]), float(t[min(n - 1, max(on) + win - 1)])]
 
 
 # ---------------------------------------------------------------------------------------

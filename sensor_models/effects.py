@@ -1,149 +1,39 @@
-"""The effect library: named, parametrised departures from the ideal linear model.
+"""The built-in effect library: named, parametrised departures from the ideal linear model.
 
 Each effect can be applied forward (to simulate: the twin, a calibrated plant) and fitted
 (to calibrate): it maps its JSON-serialisable ``params`` dict to and from a real vector
-with bounds, gives data-driven starting points, and (for the twin) draws random hidden
-parameters. The forward chain (see :mod:`.model` and docs/sensor_models.md) applies the
-effects in a fixed physical order whatever order they were found in::
+with physical bounds, gives data-driven starting points, and (for the twin) draws random
+hidden parameters. The forward chain (:mod:`.model`, docs/sensor_models.md) applies the
+effects in a fixed physical order of named stages (:data:`.base.STAGES`) whatever order
+they were found in::
 
-    u  --latency-->  u'  --dimming_curve-->  l  --thermal_droop-->  l'
-       --transport C or C_s (angular_response)-->  z  --crosstalk-->  --gain-->
-       + offset + ambient (+ twin-only light_leak)  --(noise)-->  --saturation-->  y
+    u  --latency-->  u'  --address_swap-->  --dimming_curve-->  l  --channel_fault-->
+       --thermal_droop-->  --drift (fixture)-->  l'
+       --transport C or C_s (angular_response)-->  z  --address_swap (sensors)-->
+       --crosstalk-->  --gain-->  --drift (sensor)-->  --occlusion-->
+       + offset + ambient (+ twin-only light_leak, flicker)  (--twin-only sensor_power-->)
+       --(noise)-->  --saturation-->  --quantization-->  y
 
-Names (exact, used in reports and bundles): gain, offset, crosstalk, angular_response,
-dimming_curve, thermal_droop, saturation, latency, ambient. ``light_leak`` is a twin-only
-effect *outside* the library (a light switching on mid-log) used to test that the
-calibrator reports structure it cannot explain instead of fitting it away; so is
-``sensor_power`` (a nonlinear sensor response).
+This module holds the effects of the original library (gain, offset, crosstalk,
+angular_response, dimming_curve, thermal_droop, saturation, latency, ambient) and the
+twin-only ``light_leak`` and ``sensor_power``; :mod:`.faults` holds the commissioning and
+maintenance faults (drift, channel_fault, address_swap, occlusion, quantization). The
+registry (:mod:`.registry`) is the one list of names.
 """
 
 from __future__ import annotations
 
-import difflib
 import math
-from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 
-from ..bundle import UserError
 from . import angular as _ang
+from .base import Context, Effect, EffectError, arr, num, tolist
+from .registry import EFFECTS, get, library, parse_names, register_effect, twin_only
 from .spectral import random_spectral_crosstalk
 
-LIBRARY = ("gain", "offset", "crosstalk", "angular_response", "dimming_curve",
-           "thermal_droop", "saturation", "latency", "ambient")
-TWIN_ONLY = ("light_leak", "sensor_power")
-
-
-class EffectError(UserError, ValueError):
-    """Unknown effect name or malformed effect parameters (message names the fix)."""
-
-
-# ---------------------------------------------------------------------------------------
-# context: what an effect needs to know about the room and the log
-# ---------------------------------------------------------------------------------------
-@dataclass
-class Context:
-    """Sizes and geometry an effect needs (built from a bundle and a log's time span)."""
-
-    N: int
-    M: int
-    C: np.ndarray                      # (3M, 3N) ideal transport
-    C_by_angle: np.ndarray | None      # (B, 3M, 3N)
-    theta_deg: np.ndarray | None       # (B,) band centres
-    t_start: float = 0.0
-    t_end: float = 1.0
-    sensor_xy: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
-    sensor_ids: list[str] = field(default_factory=list)
-    fixture_ids: list[str] = field(default_factory=list)
-
-    @classmethod
-    def from_bundle(cls, bundle, t_start: float = 0.0, t_end: float = 1.0) -> "Context":
-        theta = None if bundle.angle_edges_deg is None else _ang.band_centres_deg(bundle.angle_edges_deg)
-        return cls(N=bundle.n_fixtures, M=bundle.n_sensors, C=np.asarray(bundle.C, float),
-                   C_by_angle=bundle.C_by_angle, theta_deg=theta, t_start=float(t_start),
-                   t_end=float(max(t_end, t_start + 1e-9)),
-                   sensor_xy=np.array([s.position[:2] for s in bundle.sensors], float),
-                   sensor_ids=bundle.sensor_ids, fixture_ids=bundle.fixture_ids)
-
-    @property
-    def y_full(self) -> float:
-        """Largest ideal reading with every fixture channel at full command."""
-        return float(np.max(self.C.sum(axis=1)))
-
-
-def _arr(params: dict, key: str, shape: tuple[int, ...], name: str) -> np.ndarray:
-    if key not in params:
-        raise EffectError(f"effect '{name}': missing parameter '{key}' (expected shape {shape})")
-    try:
-        a = np.asarray(params[key], dtype=float)
-    except (TypeError, ValueError):
-        raise EffectError(f"effect '{name}': parameter '{key}' must be numbers") from None
-    if a.shape != shape:
-        raise EffectError(f"effect '{name}': parameter '{key}' has shape {a.shape}, "
-                          f"expected {shape}")
-    if not np.all(np.isfinite(a)):
-        raise EffectError(f"effect '{name}': parameter '{key}' must be finite")
-    return a
-
-
-def _num(params: dict, key: str, name: str, lo: float = -math.inf, hi: float = math.inf) -> float:
-    if key not in params:
-        raise EffectError(f"effect '{name}': missing parameter '{key}'")
-    try:
-        v = float(params[key])
-    except (TypeError, ValueError):
-        raise EffectError(f"effect '{name}': parameter '{key}' must be a number, "
-                          f"got {params[key]!r}") from None
-    if not (lo <= v <= hi):
-        raise EffectError(f"effect '{name}': parameter '{key}' = {v} outside [{lo}, {hi}]")
-    return v
-
-
-def _tolist(a) -> Any:
-    return np.asarray(a, dtype=float).tolist()
-
-
-# ---------------------------------------------------------------------------------------
-# base class
-# ---------------------------------------------------------------------------------------
-class Effect:
-    """Base class. ``stage`` orders the forward chain; ``side`` files it in a bundle."""
-
-    name = ""
-    side = "sensor"  # "fixture" (command path) or "sensor" (reading path)
-    stage = 0
-    stateful = False
-    doc = ""
-    param_doc: dict[str, str] = {}
-
-    # -- parameters --
-    def identity(self, ctx: Context) -> dict:
-        raise NotImplementedError
-
-    def random(self, rng: np.random.Generator, ctx: Context) -> dict:
-        raise NotImplementedError
-
-    def check(self, params: dict, ctx: Context) -> dict:
-        """Validate and return a clean JSON-serialisable copy."""
-        raise NotImplementedError
-
-    def to_vector(self, params: dict, ctx: Context) -> np.ndarray:
-        raise NotImplementedError
-
-    def from_vector(self, v: np.ndarray, params: dict, ctx: Context) -> dict:
-        raise NotImplementedError
-
-    def bounds(self, params: dict, ctx: Context) -> tuple[np.ndarray, np.ndarray]:
-        raise NotImplementedError
-
-    def starts(self, ctx: Context, Y: np.ndarray) -> list[dict]:
-        """Starting points for fitting (may enumerate discrete settings)."""
-        return [self.identity(ctx)]
-
-    def n_params(self, params: dict, ctx: Context) -> int:
-        """Parameters counted by the parsimony criterion (discrete ones count 1)."""
-        return int(self.to_vector(params, ctx).size)
+__all__ = ["Context", "Effect", "EffectError", "EFFECTS", "get", "library", "twin_only",
+           "parse_names", "register_effect", "thermal_state"]
 
 
 class _PerSensorChannel(Effect):
@@ -156,7 +46,7 @@ class _PerSensorChannel(Effect):
         return {self.key: np.full((ctx.M, 3), self.ident).tolist()}
 
     def check(self, params, ctx):
-        return {self.key: _tolist(_arr(params, self.key, (ctx.M, 3), self.name))}
+        return {self.key: tolist(arr(params, self.key, (ctx.M, 3), self.name))}
 
     def to_vector(self, params, ctx):
         return np.asarray(params[self.key], float).ravel()
@@ -172,18 +62,33 @@ class _PerSensorChannel(Effect):
     def _scale(self, ctx):
         return 1.0
 
+    def footprint(self, params, ctx):
+        return [np.array([i]) for i in range(3 * ctx.M)]
+
+    def vector_names(self, params, ctx):
+        return [ctx.channel_name(i) for i in range(3 * ctx.M)]
+
+    def describe(self, params, ctx):
+        a = np.asarray(params[self.key], float)
+        dev = np.abs(a - self.ident).max(axis=1)
+        worst = np.argsort(-dev)[:3]
+        return (f"per sensor and channel, {a.min():.4g} .. {a.max():.4g}; furthest from "
+                f"{self.ident:g}: " + ", ".join(f"{ctx.sensor_ids[m]} "
+                                              f"{np.round(a[m], 3).tolist()}" for m in worst))
+
 
 # ---------------------------------------------------------------------------------------
 # command path (fixture side)
 # ---------------------------------------------------------------------------------------
 class Latency(Effect):
+    uniform_over_fixtures = True  # the same for every fixture: commutes with a wiring swap
     name = "latency"
-    side = "fixture"
-    stage = 10
+    stage, order = "command", 10
     stateful = True
     doc = ("The reading lags the command by k samples: row i responds to the command of "
            "row i-k (commands before the first row are 0: the room starts dark).")
     param_doc = {"samples": "k >= 0, integer number of samples (log rows / plant calls)"}
+    bounds_doc = {"samples": "1 .. 6 tried (a lag longer than 6 samples is not searched)"}
     max_k = 6
 
     def identity(self, ctx):
@@ -193,7 +98,7 @@ class Latency(Effect):
         return {"samples": int(rng.integers(1, 4))}
 
     def check(self, params, ctx):
-        k = _num(params, "samples", self.name, 0, 10_000)
+        k = num(params, "samples", self.name, 0, 10_000)
         if k != int(k):
             raise EffectError(f"effect 'latency': 'samples' must be an integer, got {k}")
         return {"samples": int(k)}
@@ -212,6 +117,10 @@ class Latency(Effect):
 
     def n_params(self, params, ctx):
         return 1
+
+    def describe(self, params, ctx):
+        k = int(params["samples"])
+        return f"readings lag the commands by {k} sample{'s' if k != 1 else ''} (~{k * ctx.dt:.3g} s)"
 
     def forward(self, U, p, t, ctx):
         k = int(p["samples"])
@@ -234,13 +143,15 @@ class Latency(Effect):
 
 
 class DimmingCurve(Effect):
+    uniform_over_fixtures = True  # the same for every fixture: commutes with a wiring swap
     name = "dimming_curve"
-    side = "fixture"
-    stage = 20
+    stage, order = "command", 20
     doc = ("Command to light output per LED channel k (shared by all fixtures): "
            "l = clip((u - d_k) / (1 - d_k), 0, 1) ** gamma_k; l(1) = 1.")
     param_doc = {"gamma": "[gamma_r, gamma_g, gamma_b] > 0 (1 = linear)",
                  "dead_zone": "[d_r, d_g, d_b] in [0, 0.5): commands below d give no light"}
+    bounds_doc = {"gamma": "0.2 .. 5 (LED drivers: 1 linear, ~2.2 perceptual)",
+                  "dead_zone": "0 .. 0.45 of the command range"}
 
     def identity(self, ctx):
         return {"gamma": [1.0, 1.0, 1.0], "dead_zone": [0.0, 0.0, 0.0]}
@@ -250,24 +161,31 @@ class DimmingCurve(Effect):
                 "dead_zone": rng.uniform(0.02, 0.08, 3).tolist()}
 
     def check(self, params, ctx):
-        g = _arr(params, "gamma", (3,), self.name)
-        d = _arr(params, "dead_zone", (3,), self.name)
+        g = arr(params, "gamma", (3,), self.name)
+        d = arr(params, "dead_zone", (3,), self.name)
         if np.any(g <= 0) or np.any(d < 0) or np.any(d >= 0.5):
             raise EffectError("effect 'dimming_curve': need gamma > 0 and 0 <= dead_zone < 0.5")
-        return {"gamma": _tolist(g), "dead_zone": _tolist(d)}
+        return {"gamma": tolist(g), "dead_zone": tolist(d)}
 
     def to_vector(self, params, ctx):
         return np.concatenate([np.asarray(params["gamma"], float), np.asarray(params["dead_zone"], float)])
 
     def from_vector(self, v, params, ctx):
-        return {"gamma": _tolist(v[:3]), "dead_zone": _tolist(v[3:6])}
+        return {"gamma": tolist(v[:3]), "dead_zone": tolist(v[3:6])}
 
     def bounds(self, params, ctx):
         return np.array([0.2] * 3 + [0.0] * 3), np.array([5.0] * 3 + [0.45] * 3)
 
+    def vector_names(self, params, ctx):
+        return [f"gamma.{c}" for c in "rgb"] + [f"dead_zone.{c}" for c in "rgb"]
+
     def starts(self, ctx, Y):
         return [{"gamma": [1.0] * 3, "dead_zone": [0.005] * 3},
                 {"gamma": [2.0] * 3, "dead_zone": [0.04] * 3}]
+
+    def describe(self, params, ctx):
+        return (f"gamma r/g/b {np.round(params['gamma'], 3).tolist()}, dead zone "
+                f"{np.round(params['dead_zone'], 3).tolist()}")
 
     def forward(self, U, p, t, ctx):
         g = np.tile(np.asarray(p["gamma"], float), ctx.N)
@@ -298,9 +216,9 @@ def thermal_state(L: np.ndarray, t: np.ndarray, tau: float) -> np.ndarray:
 
 
 class ThermalDroop(Effect):
+    uniform_over_fixtures = True  # the same for every fixture: commutes with a wiring swap
     name = "thermal_droop"
-    side = "fixture"
-    stage = 30
+    stage, order = "command", 40
     stateful = True
     doc = ("LED output falls as the LED heats with on-time. Each fixture channel has a "
            "thermal state x (0 cold, 1 hot at full output) following its light output l "
@@ -308,6 +226,9 @@ class ThermalDroop(Effect):
            "(l_{i-1} - x_{i-1}), x_0 = 0; emitted light l' = l (1 - depth x).")
     param_doc = {"depth": "fractional output loss when fully hot, in [0, 0.95] (fits search [0, 0.9])",
                  "tau_s": "thermal time constant in seconds (> 0)"}
+    bounds_doc = {"depth": "0 .. 0.9 (a 90 % loss is a broken LED, not droop)",
+                  "tau_s": "half the sample spacing .. the log's length (a slower process "
+                           "cannot be told from a constant within the log)"}
 
     def identity(self, ctx):
         return {"depth": 0.0, "tau_s": 60.0}
@@ -316,8 +237,8 @@ class ThermalDroop(Effect):
         return {"depth": float(rng.uniform(0.08, 0.2)), "tau_s": float(rng.uniform(20.0, 60.0))}
 
     def check(self, params, ctx):
-        return {"depth": _num(params, "depth", self.name, 0.0, 0.95),
-                "tau_s": _num(params, "tau_s", self.name, 1e-6, 1e9)}
+        return {"depth": num(params, "depth", self.name, 0.0, 0.95),
+                "tau_s": num(params, "tau_s", self.name, 1e-6, 1e9)}
 
     def to_vector(self, params, ctx):
         return np.array([float(params["depth"]), math.log(float(params["tau_s"]))])
@@ -326,11 +247,19 @@ class ThermalDroop(Effect):
         return {"depth": float(v[0]), "tau_s": float(math.exp(v[1]))}
 
     def bounds(self, params, ctx):
-        return np.array([0.0, math.log(0.05)]), np.array([0.9, math.log(1e6)])
+        lo = max(0.5 * ctx.dt, 0.05)
+        return np.array([0.0, math.log(lo)]), np.array([0.9, math.log(max(ctx.span, 2 * lo))])
+
+    def vector_names(self, params, ctx):
+        return ["depth", "log(tau_s)"]
 
     def starts(self, ctx, Y):
-        span = ctx.t_end - ctx.t_start
+        span = ctx.span
         return [{"depth": 0.1, "tau_s": float(tau)} for tau in (span / 30, span / 8, span / 2)]
+
+    def describe(self, params, ctx):
+        return (f"output falls by up to {100 * params['depth']:.3g} % as the LEDs heat, time "
+                f"constant {params['tau_s']:.3g} s")
 
     def forward(self, L, p, t, ctx):
         depth, tau = float(p["depth"]), float(p["tau_s"])
@@ -355,14 +284,15 @@ class ThermalDroop(Effect):
 # ---------------------------------------------------------------------------------------
 class AngularResponse(Effect):
     name = "angular_response"
-    side = "sensor"
-    stage = 40
+    stage, order = "transport", 10
     doc = ("The sensor's sensitivity to incidence angle theta off its axis, s(theta) with "
            "s(0) = 1, applied through the bundle's angle-resolved transport: "
            "C_s = sum_b s(theta_b) C_by_angle[b]. Replaces C (the ideal disc).")
     param_doc = {"model": "'cos_power' (s = cos(theta)^n) or 'table'",
                  "n": "exponent for cos_power (1 = cosine-corrected disc)",
                  "theta_deg": "table: angles (deg)", "s": "table: sensitivities (s(0) = 1)"}
+    bounds_doc = {"n": "0 .. 12 (0: flat, 1: cosine, 12: a narrow tube)",
+                  "s": "0 .. 10 per table entry"}
 
     def identity(self, ctx):
         return {"model": "cos_power", "n": 1.0}
@@ -373,12 +303,12 @@ class AngularResponse(Effect):
     def check(self, params, ctx):
         model = params.get("model", "cos_power")
         if model == "cos_power":
-            return {"model": "cos_power", "n": _num(params, "n", self.name, 0.0, 100.0)}
+            return {"model": "cos_power", "n": num(params, "n", self.name, 0.0, 100.0)}
         if model == "table":
             th = np.asarray(params.get("theta_deg", []), float)
             s = np.asarray(params.get("s", []), float)
             _ang.tabulated(np.zeros(1), th, s)  # validates
-            return {"model": "table", "theta_deg": _tolist(th), "s": _tolist(s)}
+            return {"model": "table", "theta_deg": tolist(th), "s": tolist(s)}
         raise EffectError(f"effect 'angular_response': model {model!r} unknown; use "
                           "'cos_power' or 'table'")
 
@@ -389,7 +319,7 @@ class AngularResponse(Effect):
 
     def from_vector(self, v, params, ctx):
         if params.get("model", "cos_power") == "table":
-            return {"model": "table", "theta_deg": list(params["theta_deg"]), "s": _tolist(v)}
+            return {"model": "table", "theta_deg": list(params["theta_deg"]), "s": tolist(v)}
         return {"model": "cos_power", "n": float(v[0])}
 
     def bounds(self, params, ctx):
@@ -398,8 +328,21 @@ class AngularResponse(Effect):
             return np.zeros(k), np.full(k, 10.0)
         return np.array([0.0]), np.array([12.0])
 
+    def vector_names(self, params, ctx):
+        if params.get("model", "cos_power") == "table":
+            return [f"s({th:g} deg)" for th in params["theta_deg"]]
+        return ["n"]
+
     def starts(self, ctx, Y):
         return [{"model": "cos_power", "n": n} for n in (0.5, 2.0, 4.0, 7.0)]
+
+    def describe(self, params, ctx):
+        if params.get("model", "cos_power") == "table":
+            return "tabulated s(theta) " + ", ".join(
+                f"{a:g} deg: {b:.3g}" for a, b in zip(params["theta_deg"], params["s"]))
+        n = float(params["n"])
+        s60 = math.cos(math.radians(60)) ** n
+        return f"s(theta) = cos(theta)^{n:.3g} (s(60 deg) = {s60:.3g}; a cosine-corrected disc has 0.5)"
 
     def weights(self, p, ctx) -> np.ndarray:
         if ctx.theta_deg is None:
@@ -416,12 +359,15 @@ class AngularResponse(Effect):
 # ---------------------------------------------------------------------------------------
 class Crosstalk(Effect):
     name = "crosstalk"
-    side = "sensor"
-    stage = 50
+    bakeable = True  # linear and time-invariant: a calibrated bundle's C can carry it
+    stage, order = "reading", 20
     doc = ("The 3x3 sensor colour transform (sensor RGB vs LED RGB), the same for every "
            "sensor: y_m = X z_m with z_m the LED-channel reading of sensor m. From first "
            "principles X[j,k] = int S_j P_k / int S_k P_k (see spectral.py).")
     param_doc = {"matrix": "3x3 X (row = sensor channel r,g,b; column = LED channel r,g,b)"}
+    bounds_doc = {"matrix": "diagonal 0.25 .. 4; off-diagonal -0.2 .. 1.5 (overlapping "
+                            "non-negative spectra give >= 0; a little below allows a sensor's "
+                            "own colour correction)"}
 
     def identity(self, ctx):
         return {"matrix": np.eye(3).tolist()}
@@ -431,7 +377,7 @@ class Crosstalk(Effect):
         return {"matrix": X.tolist()}
 
     def check(self, params, ctx):
-        return {"matrix": _tolist(_arr(params, "matrix", (3, 3), self.name))}
+        return {"matrix": tolist(arr(params, "matrix", (3, 3), self.name))}
 
     def to_vector(self, params, ctx):
         return np.asarray(params["matrix"], float).ravel()
@@ -440,11 +386,20 @@ class Crosstalk(Effect):
         return {"matrix": np.asarray(v, float).reshape(3, 3).tolist()}
 
     def bounds(self, params, ctx):
-        lo = np.full((3, 3), -1.0)
-        hi = np.full((3, 3), 2.0)
-        np.fill_diagonal(lo, 0.05)
-        np.fill_diagonal(hi, 5.0)
+        lo = np.full((3, 3), -0.2)
+        hi = np.full((3, 3), 1.5)
+        np.fill_diagonal(lo, 0.25)
+        np.fill_diagonal(hi, 4.0)
         return lo.ravel(), hi.ravel()
+
+    def footprint(self, params, ctx):
+        return [np.arange(i // 3, 3 * ctx.M, 3) for i in range(9)]
+
+    def vector_names(self, params, ctx):
+        return [f"X[{a},{b}]" for a in "rgb" for b in "rgb"]
+
+    def describe(self, params, ctx):
+        return "X = " + str(np.round(np.asarray(params["matrix"]), 4).tolist())
 
     def forward(self, Z, p, t, ctx):
         X = np.asarray(p["matrix"], float)
@@ -454,11 +409,13 @@ class Crosstalk(Effect):
 
 class Gain(_PerSensorChannel):
     name = "gain"
-    side = "sensor"
-    stage = 60
-    key, lo, hi, ident = "gain", 0.05, 10.0, 1.0
+    bakeable = True
+    stage, order = "reading", 30
+    key, lo, hi, ident = "gain", 0.25, 4.0, 1.0
     doc = "Per sensor and channel multiplicative gain: y[3m+j] <- g[m][j] y[3m+j]."
     param_doc = {"gain": "(M, 3) list, sensor manifest order, channels r,g,b (1 = none)"}
+    bounds_doc = {"gain": "0.25 .. 4 (a sensor reading a quarter or four times the modelled "
+                          "light is a fault to locate, not a calibration)"}
 
     def random(self, rng, ctx):
         return {"gain": rng.uniform(0.8, 1.25, (ctx.M, 3)).tolist()}
@@ -469,12 +426,13 @@ class Gain(_PerSensorChannel):
 
 class Offset(_PerSensorChannel):
     name = "offset"
-    side = "sensor"
-    stage = 70
-    key, lo, hi, ident = "offset", -1.0, 1.0, 0.0
+    stage, order = "additive", 10
+    key, lo, hi, ident = "offset", -0.05, 0.5, 0.0
     doc = ("Per sensor and channel dark offset added to every reading: "
            "y[3m+j] <- y[3m+j] + o[m][j] (normalised reading units).")
     param_doc = {"offset": "(M, 3) list in normalised reading units (0 = none)"}
+    bounds_doc = {"offset": "-0.05 .. 0.5 x the largest all-on reading (a dark reading below "
+                            "zero by more is a fault)"}
 
     def _scale(self, ctx):
         return ctx.y_full
@@ -491,17 +449,25 @@ def _legendre(tau: np.ndarray) -> np.ndarray:
     return np.stack([np.ones_like(tau), tau, 1.5 * tau ** 2 - 0.5], axis=1)
 
 
+#: node values (a at tau = -1, 0, 1) from Legendre coefficients (c0, c1, c2), and back
+_NODES = _legendre(np.array([-1.0, 0.0, 1.0]))   # (3 nodes, 3 coefficients)
+_NODES_INV = np.linalg.inv(_NODES)
+
+
 class Ambient(Effect):
     name = "ambient"
-    side = "sensor"
-    stage = 71
+    stage, order = "additive", 20
     simpler = "offset"  # a constant ambient is an offset (nested model)
     doc = ("Uncommanded light (daylight, a neighbour's lamp) added to each sensor channel, "
            "slowly varying over the log: a_{m,j}(t) = sum_{d=0..2} c[m][j][d] P_d(tau), "
            "tau = clip(2 (t - t_start) / (t_end - t_start) - 1, -1, 1), P_d Legendre "
-           "polynomials (constant, linear, quadratic drift). Constant outside the log span.")
+           "polynomials (constant, linear, quadratic drift). Constant outside the log span. "
+           "Fitted as its values at the start, middle and end of the log, each >= 0 (light "
+           "is never negative).")
     param_doc = {"t_start": "s, start of the fitted span", "t_end": "s, end of the span",
                  "coefficients": "(M, 3, 3) list: sensor, channel r,g,b, Legendre degree 0..2"}
+    bounds_doc = {"coefficients": "the light at the start, middle and end of the log: "
+                                  "0 .. 2 x the largest all-on reading"}
 
     def identity(self, ctx):
         return {"t_start": ctx.t_start, "t_end": ctx.t_end,
@@ -525,24 +491,37 @@ class Ambient(Effect):
         return {"t_start": ctx.t_start, "t_end": ctx.t_end, "coefficients": c.tolist()}
 
     def check(self, params, ctx):
-        t0 = _num(params, "t_start", self.name)
-        t1 = _num(params, "t_end", self.name)
+        t0 = num(params, "t_start", self.name)
+        t1 = num(params, "t_end", self.name)
         if not t1 > t0:
             raise EffectError("effect 'ambient': need t_end > t_start")
-        c = _arr(params, "coefficients", (ctx.M, 3, 3), self.name)
-        return {"t_start": t0, "t_end": t1, "coefficients": _tolist(c)}
+        c = arr(params, "coefficients", (ctx.M, 3, 3), self.name)
+        return {"t_start": t0, "t_end": t1, "coefficients": tolist(c)}
 
     def to_vector(self, params, ctx):
-        return np.asarray(params["coefficients"], float).ravel()
+        c = np.asarray(params["coefficients"], float)          # (M, 3, 3 coefficients)
+        return (c @ _NODES.T).ravel()                          # (M, 3, 3 nodes)
 
     def from_vector(self, v, params, ctx):
+        nodes = np.asarray(v, float).reshape(ctx.M, 3, 3)
         return {"t_start": float(params["t_start"]), "t_end": float(params["t_end"]),
-                "coefficients": np.asarray(v, float).reshape(ctx.M, 3, 3).tolist()}
+                "coefficients": (nodes @ _NODES_INV.T).tolist()}
 
     def bounds(self, params, ctx):
         n = 9 * ctx.M
-        s = 10.0 * ctx.y_full
-        return np.full(n, -s), np.full(n, s)
+        return np.zeros(n), np.full(n, 2.0 * ctx.y_full)
+
+    def footprint(self, params, ctx):
+        return [np.array([i // 3]) for i in range(9 * ctx.M)]
+
+    def vector_names(self, params, ctx):
+        return [f"{ctx.channel_name(i // 3)}@{w}" for i, w in
+                zip(range(9 * ctx.M), ["start", "middle", "end"] * (3 * ctx.M))]
+
+    def describe(self, params, ctx):
+        c = np.asarray(params["coefficients"])
+        return (f"uncommanded light, mean level {c[:, :, 0].mean():.4g}, linear drift "
+                f"{np.abs(c[:, :, 1]).mean():.3g} over the log")
 
     def additive(self, p, t, ctx):
         t0, t1 = float(p["t_start"]), float(p["t_end"])
@@ -554,10 +533,10 @@ class Ambient(Effect):
 
 class Saturation(Effect):
     name = "saturation"
-    side = "sensor"
-    stage = 90
+    stage, order = "clip", 10
     doc = "Sensor clipping: y <- min(y, level) for every sensor channel (one ADC full scale)."
     param_doc = {"level": "full-scale reading in normalised units"}
+    bounds_doc = {"level": "0.02 .. 3 x the largest all-on reading"}
 
     def identity(self, ctx):
         return {"level": 1e6}
@@ -566,7 +545,7 @@ class Saturation(Effect):
         return {"level": float(rng.uniform(0.3, 0.42) * ctx.y_full)}
 
     def check(self, params, ctx):
-        return {"level": _num(params, "level", self.name, 1e-9, math.inf)}
+        return {"level": num(params, "level", self.name, 1e-9, math.inf)}
 
     def to_vector(self, params, ctx):
         return np.array([float(params["level"])])
@@ -575,11 +554,17 @@ class Saturation(Effect):
         return {"level": float(v[0])}
 
     def bounds(self, params, ctx):
-        return np.array([1e-6]), np.array([1e3 * ctx.y_full])
+        return np.array([0.02 * ctx.y_full]), np.array([3.0 * ctx.y_full])
+
+    def vector_names(self, params, ctx):
+        return ["level"]
 
     def starts(self, ctx, Y):
         y = Y[np.isfinite(Y)]
         return [{"level": float(np.max(y))}, {"level": float(np.quantile(y, 0.98))}]
+
+    def describe(self, params, ctx):
+        return f"readings clip at {params['level']:.4g} (normalised units)"
 
     def forward(self, Y, p, t, ctx):
         return np.minimum(Y, float(p["level"]))
@@ -590,8 +575,7 @@ class Saturation(Effect):
 # ---------------------------------------------------------------------------------------
 class LightLeak(Effect):
     name = "light_leak"
-    side = "sensor"
-    stage = 72
+    stage, order = "additive", 30
     doc = ("TWIN ONLY, not in the calibration library: a light (door, unlogged lamp) that "
            "switches on at t_on and adds a fixed amount per sensor channel from then on.")
     param_doc = {"t_on": "s", "amplitude": "(M, 3) list, normalised reading units"}
@@ -600,19 +584,12 @@ class LightLeak(Effect):
         return {"t_on": ctx.t_end, "amplitude": np.zeros((ctx.M, 3)).tolist()}
 
     def random(self, rng, ctx):
-        span = ctx.t_end - ctx.t_start
-        t_on = ctx.t_start + rng.uniform(0.4, 0.6) * span
-        xy = ctx.sensor_xy if len(ctx.sensor_xy) else np.zeros((ctx.M, 2))
-        corner = xy.min(axis=0)
-        size = max(float(np.ptp(xy[:, 0])) if len(xy) else 1.0, 1.0)
-        d2 = ((xy - corner) ** 2).sum(1)
-        A = rng.uniform(0.08, 0.15) * ctx.y_full / 3.0
-        amp = A * np.exp(-d2 / (2 * (0.5 * size) ** 2))[:, None] * np.array([1.0, 0.85, 0.6])[None, :]
-        return {"t_on": float(t_on), "amplitude": amp.tolist()}
+        t_on = ctx.t_start + rng.uniform(0.4, 0.6) * ctx.span
+        return {"t_on": float(t_on), "amplitude": corner_light(rng, ctx).tolist()}
 
     def check(self, params, ctx):
-        return {"t_on": _num(params, "t_on", self.name),
-                "amplitude": _tolist(_arr(params, "amplitude", (ctx.M, 3), self.name))}
+        return {"t_on": num(params, "t_on", self.name),
+                "amplitude": tolist(arr(params, "amplitude", (ctx.M, 3), self.name))}
 
     def to_vector(self, params, ctx):
         return np.asarray(params["amplitude"], float).ravel()
@@ -628,10 +605,21 @@ class LightLeak(Effect):
         return on[:, None] * np.asarray(p["amplitude"], float).ravel()[None, :]
 
 
+def corner_light(rng: np.random.Generator, ctx: Context) -> np.ndarray:
+    """(M, 3) light of an uncommanded source in one corner of the room (twin-only effects):
+    a Gaussian fall-off from the sensors' lowest corner, warm-white, 8-15 % of a third of
+    the all-on reading where strongest."""
+    xy = ctx.sensor_xy if len(ctx.sensor_xy) else np.zeros((ctx.M, 2))
+    corner = xy.min(axis=0)
+    size = max(float(np.ptp(xy[:, 0])) if len(xy) else 1.0, 1.0)
+    d2 = ((xy - corner) ** 2).sum(1)
+    A = rng.uniform(0.08, 0.15) * ctx.y_full / 3.0
+    return A * np.exp(-d2 / (2 * (0.5 * size) ** 2))[:, None] * np.array([1.0, 0.85, 0.6])[None, :]
+
+
 class SensorPower(Effect):
     name = "sensor_power"
-    side = "sensor"
-    stage = 85
+    stage, order = "response", 10
     doc = ("TWIN ONLY, not in the calibration library: a nonlinear sensor, "
            "y <- s (max(y, 0) / s) ** exponent with s = a third of the largest all-on reading.")
     param_doc = {"exponent": "> 0 (1 = linear)"}
@@ -643,7 +631,7 @@ class SensorPower(Effect):
         return {"exponent": float(rng.uniform(0.85, 0.92))}
 
     def check(self, params, ctx):
-        return {"exponent": _num(params, "exponent", self.name, 1e-3, 10.0)}
+        return {"exponent": num(params, "exponent", self.name, 1e-3, 10.0)}
 
     def to_vector(self, params, ctx):
         return np.array([float(params["exponent"])])
@@ -659,27 +647,6 @@ class SensorPower(Effect):
         return s * (np.maximum(Z, 0.0) / s) ** float(p["exponent"])
 
 
-EFFECTS: dict[str, Effect] = {e.name: e for e in (
-    Latency(), DimmingCurve(), ThermalDroop(), AngularResponse(), Crosstalk(), Gain(),
-    Offset(), Ambient(), Saturation(), LightLeak(), SensorPower())}
-
-
-def get(name: str, *, allow_twin_only: bool = False) -> Effect:
-    """The effect called ``name`` (exact library names); clear error otherwise."""
-    ok = LIBRARY + (TWIN_ONLY if allow_twin_only else ())
-    if name not in ok:
-        close = difflib.get_close_matches(name, ok, n=1)
-        hint = f"did you mean {close[0]!r}? " if close else ""
-        raise EffectError(f"unknown effect {name!r}; {hint}known effects: {', '.join(ok)}")
-    return EFFECTS[name]
-
-
-def parse_names(text: str | list[str], *, allow_twin_only: bool = False) -> list[str]:
-    """'crosstalk,angular_response' -> ['crosstalk', 'angular_response'] (validated, no repeats)."""
-    names = [s.strip() for s in (text.split(",") if isinstance(text, str) else text) if s.strip()]
-    for n in names:
-        get(n, allow_twin_only=allow_twin_only)
-    dup = sorted({n for n in names if names.count(n) > 1})
-    if dup:
-        raise EffectError(f"effect(s) {dup} listed twice; list each effect once")
-    return names
+BUILTIN_LIBRARY = (Gain(), Offset(), Crosstalk(), AngularResponse(), DimmingCurve(),
+                   ThermalDroop(), Saturation(), Latency(), Ambient())
+BUILTIN_TWIN_ONLY = (LightLeak(), SensorPower())

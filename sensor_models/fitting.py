@@ -1,52 +1,62 @@
-"""Fitting effects to a measurement log, and greedy effect selection.
+"""Fitting effects to a measurement log, and the search for the effects a log supports.
 
 * :class:`Fitter` predicts a log for a set of effects and fits chosen effects' parameters
   jointly by bounded nonlinear least squares (:func:`levenberg_marquardt`) on the
-  *training* rows. The Jacobian is computed by grouped forward
-  differences: parameters that touch disjoint sensor channels (per-channel gains, offsets,
-  ambient terms, the rows of the crosstalk matrix) are perturbed together, so a fit with a
-  hundred per-channel parameters costs a handful of model evaluations per iteration.
-* :func:`select_effects` is the greedy search: each round every remaining candidate is
-  screened (fitted alone on top of the current model, from its starting points), the most
-  promising are refitted jointly with everything already chosen, and the candidate is
-  kept only if it is supported on both halves of the data: training BIC falls by more than
-  ``bic_threshold`` *and* the held-out squared error falls significantly (one-sided
-  z > ``z_threshold`` on the per-reading differences of squared residuals). Among the
-  admissible candidates the lowest training BIC wins (the parsimony criterion). After each
-  addition, earlier terms the new one made redundant are dropped by the same test
-  (backward elimination), and a probe is replaced by a library effect that explains the
-  data as well (the library is preferred). Repeat until no candidate is admissible.
-  Finally an effect is replaced by the simpler effect nested in it when BIC prefers that
-  (ambient -> offset).
+  *training* rows. Predictions are cached by stage: the light the fixtures emit and its
+  transport to the sensors are reused while only reading-path parameters change, and a
+  change to a few fixture channels updates the transport product column by column. The
+  Jacobian is built by grouped forward differences: parameters that touch disjoint sensor
+  channels (per-channel gains, offsets, ambient terms, the rows of the crosstalk matrix)
+  are perturbed together; its normal matrix comes from at most ``jac_rows`` rows, the
+  gradient from all of them (so the fit still converges to the least-squares optimum).
+* :func:`select_effects` is the search. Each round every candidate not yet in the model
+  is screened (fitted alone on top of it, on a subsample of the training rows, or in closed
+  form where the effect has a ``screen``), the most promising are refitted jointly with
+  everything already chosen (while the residual is above the noise floor, every library
+  candidate that screens plausibly: one may need the others refitted with it to show),
+  and a candidate is kept only if it is supported on both
+  halves of the data: training BIC falls by more than ``bic_threshold`` *and* the held-out
+  squared error falls significantly (one-sided z > ``z_threshold``). Among the admissible
+  candidates the lowest training BIC wins. After each addition earlier terms the new one
+  made redundant are dropped (backward elimination) and a probe is replaced by a library
+  effect that explains the data as well. When no single candidate is admissible (and no
+  probe has been taken), pairs of the three best screened candidates are tried jointly (two effects that only together explain
+  the data); when the forward search ends, each chosen effect is exchanged for each
+  unchosen one that screens well (so an early greedy pick that a better effect explains
+  away does not stay). Pairs and exchanges are tried only while the held-out residual is
+  above the noise floor: at the floor nothing is left for them to explain. Finally an effect is replaced by the simpler effect nested in it
+  when BIC prefers that (ambient -> offset).
 * Probes: structure that is *not* in the effect library (``step_change``: a light that
   switches on or off at one moment; ``level_nonlinearity``: readings that bend with their
-  own level, e.g. a nonlinear sensor) competes in the same search, so such structure is
-  absorbed by the probe instead of being fitted away by a wrong library effect. A selected
-  probe is never reported as an effect; it makes the calibration report "unexplained".
+  own level) competes in the same search, so such structure is absorbed by the probe
+  instead of being fitted away by a wrong library effect. A selected probe is never
+  reported as an effect; it makes the calibration report "unexplained".
 """
 
 from __future__ import annotations
 
+import json
 import math
+import time
+from collections import OrderedDict
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
-from scipy import sparse
 
-from . import effects as E
+from . import registry
+from .base import Context, Effect
 from .model import SensorModel
 
 
 # ---------------------------------------------------------------------------------------
 # probes: generic structure outside the library
 # ---------------------------------------------------------------------------------------
-class StepProbe(E.Effect):
+class StepProbe(Effect):
     """A step in every sensor channel at one time t_c (amplitudes per channel)."""
 
     name = "step_change"
-    side = "sensor"
-    stage = 73
+    stage, order = "additive", 90
     doc = "Probe (not an effect): readings shift by a[m][j] from t_c on."
 
     def identity(self, ctx):
@@ -75,15 +85,13 @@ class StepProbe(E.Effect):
         on = (np.asarray(t, float) >= float(p["t_c"])).astype(float)
         return on[:, None] * np.asarray(p["amplitude"], float).ravel()[None, :]
 
-    def screen(self, fitter: "Fitter", current: dict[str, dict], *,
-               rows: np.ndarray | None = None) -> dict[str, dict]:
-        """Closed-form scan of t_c over the sample times of ``rows`` (default: training)
-        for the least-squares step on top of ``current``."""
-        R = fitter.residual(current)
-        tr = np.flatnonzero(fitter.data.train if rows is None else rows)
-        r = R[tr]                                  # (n, K)
+    def screen(self, fitter: "Fitter", current: dict[str, dict], *, rows=None) -> dict[str, dict]:
+        """Closed-form scan of t_c over the sample times of ``rows`` (default: the
+        training rows) for the least-squares step on top of ``current``."""
+        tr = fitter.rows("train" if rows is None else rows)
+        R = fitter.residual(current, rows=tr)
         n = len(tr)
-        tail = np.cumsum(r[::-1], axis=0)[::-1]   # sum of rows i.. end
+        tail = np.cumsum(R[::-1], axis=0)[::-1]   # sum of rows i.. end
         cnt = (n - np.arange(n))[:, None]
         gain = (tail ** 2 / cnt).sum(axis=1)       # SSE reduction for a step at row i
         lo, hi = max(2, n // 20), n - max(2, n // 20)
@@ -98,7 +106,7 @@ class StepProbe(E.Effect):
                                        "amplitude": amp.reshape(-1, 3).tolist()}}
 
 
-class LevelProbe(E.Effect):
+class LevelProbe(Effect):
     """A free-form nonlinearity of the reading per colour channel j, added to the
     prediction: r_j(y_hat) piecewise linear through (0, 0) and (x_k, v_jk) at K knots x_k
     (quantiles of the measured readings), constant beyond the last knot (so it cannot
@@ -106,8 +114,7 @@ class LevelProbe(E.Effect):
     library's offset)."""
 
     name = "level_nonlinearity"
-    side = "sensor"
-    stage = 95
+    stage, order = "clip", 95
     doc = "Probe (not an effect): readings bend with their own level."
     K = 6
 
@@ -143,34 +150,30 @@ class LevelProbe(E.Effect):
     def footprint(self, params, ctx):
         return [np.arange(i // self.K, 3 * ctx.M, 3) for i in range(3 * self.K)]
 
+    def forward(self, P, p, t, ctx):
+        return P + self.on_prediction(P, p, ctx)
+
     def on_prediction(self, P: np.ndarray, p: dict, ctx) -> np.ndarray:
         out = np.zeros_like(P)
         for j in range(3):
-            xk = np.r_[0.0, np.asarray(p["knots"][j], float)]
-            vk = np.r_[0.0, np.asarray(p["values"][j], float)]
+            xk = np.concatenate([[0.0], np.asarray(p["knots"][j], float)])
+            vk = np.concatenate([[0.0], np.asarray(p["values"][j], float)])
             out[:, j::3] = np.interp(P[:, j::3], xk, vk)  # constant beyond the last knot
         return out
 
 
-PROBES: dict[str, E.Effect] = {"step_change": StepProbe(), "level_nonlinearity": LevelProbe()}
+PROBES: dict[str, Effect] = {"step_change": StepProbe(), "level_nonlinearity": LevelProbe()}
 
 
-def effect(name: str) -> E.Effect:
-    return PROBES[name] if name in PROBES else E.EFFECTS[name]
+def effect(name: str) -> Effect:
+    return PROBES[name] if name in PROBES else registry.effect(name)
 
 
-def footprint(eff: E.Effect, params: dict, ctx: E.Context) -> list[np.ndarray | None]:
+def footprint(eff: Effect, params: dict, ctx: Context) -> list[np.ndarray | None]:
     """Per parameter-vector element, the sensor channels (of 3M) it can change; None = all."""
     if hasattr(eff, "footprint"):
         return eff.footprint(params, ctx)
-    n = eff.to_vector(params, ctx).size
-    if eff.name in ("gain", "offset"):
-        return [np.array([i]) for i in range(n)]
-    if eff.name == "ambient":
-        return [np.array([i // 3]) for i in range(n)]
-    if eff.name == "crosstalk":
-        return [np.arange(i // 3, 3 * ctx.M, 3) for i in range(n)]
-    return [None] * n
+    return [None] * eff.to_vector(params, ctx).size
 
 
 # ---------------------------------------------------------------------------------------
@@ -227,57 +230,183 @@ class Score:
         return math.sqrt(self.sse_test / self.n_test)
 
 
-class Fitter:
-    """Predicts a log for a dict of effects {name: params} (library effects and probes)."""
+def _key(items) -> str:
+    return json.dumps(items, sort_keys=True, separators=(",", ":"))
 
-    def __init__(self, ctx: E.Context, data: FitData):
+
+class Fitter:
+    """Predicts a log for a dict of effects {name: params} (library effects and probes).
+
+    Row sets are named: ``"all"``, ``"train"``, ``"test"`` and ``"screen"`` (at most
+    ``screen_rows`` training rows, evenly spread: candidates are screened on them).
+    ``shift`` (T, K), when set, is subtracted from the measured readings (a structure
+    model held fixed while the effects are refitted: the trust checks)."""
+
+    def __init__(self, ctx: Context, data: FitData, *, screen_rows: int | None = None,
+                 jac_rows: int | None = None):
         self.ctx = ctx
         self.data = data
         self.cols = np.flatnonzero(data.observed)
         self.pos = np.full(3 * ctx.M, -1)
         self.pos[self.cols] = np.arange(self.cols.size)
         self.Yobs = data.Y[:, self.cols]
+        self.shift: np.ndarray | None = None
         self.n_evals = 0
+        self.screen_iterations = 4   # Levenberg-Marquardt iterations per start when screening
+        K = max(self.cols.size, 1)
+        train = np.flatnonzero(data.train)
+        cap = screen_rows if screen_rows is not None else max(600, 400_000 // K)
+        screen = train if len(train) <= cap else train[np.unique(
+            np.linspace(0, len(train) - 1, cap).round().astype(int))]
+        self._rows = {"all": np.arange(len(data.t)), "train": train,
+                      "test": np.flatnonzero(data.test), "screen": screen}
+        self.jac_rows = jac_rows if jac_rows is not None else max(300, 300_000 // K)
+        self._x_cache: OrderedDict[str, np.ndarray] = OrderedDict()
+        self._z_cache: OrderedDict[tuple, np.ndarray] = OrderedDict()
+        self._base: dict[tuple, tuple[str, np.ndarray]] = {}   # (tr_key, rows) -> (x_key, Z)
+        self._C_cache: dict[str, np.ndarray] = {}
 
-    # ---- prediction --------------------------------------------------------------------
-    def predict(self, specs: dict[str, dict]) -> np.ndarray:
+    # ---- rows ----------------------------------------------------------------------------
+    def rows(self, rows) -> np.ndarray:
+        return self._rows[rows] if isinstance(rows, str) else np.asarray(rows)
+
+    def _rows_key(self, rows):
+        return rows if isinstance(rows, str) else None
+
+    # ---- prediction, by stage --------------------------------------------------------------
+    def model(self, specs: dict[str, dict]) -> SensorModel:
+        return SensorModel(self.ctx, [{"name": n, "params": p} for n, p in specs.items()
+                                      if n not in PROBES], checked=True)
+
+    def _command(self, m: SensorModel) -> tuple[str, np.ndarray]:
+        key = _key([[e.name, p] for e, p in m.stage("command")])
+        x = self._x_cache.get(key)
+        if x is None:
+            x = m.command(self.data.U, self.data.t)
+            self._x_cache[key] = x
+            if len(self._x_cache) > 6:
+                self._x_cache.popitem(last=False)
+        else:
+            self._x_cache.move_to_end(key)
+        return key, x
+
+    def _transport(self, m: SensorModel) -> tuple[str, np.ndarray]:
+        key = _key([[e.name, p] for e, p in m.stage("transport")])
+        C = self._C_cache.get(key)
+        if C is None:
+            C = m.transport()
+            if len(self._C_cache) > 16:
+                self._C_cache.clear()
+            self._C_cache[key] = C
+        return key, C
+
+    def transported(self, m: SensorModel, rows) -> np.ndarray:
+        """z = x C_s^T on ``rows`` (cached; a change to a few light columns updates it)."""
+        xk, x = self._command(m)
+        tk, C = self._transport(m)
+        rk = self._rows_key(rows)
+        key = (xk, tk, rk)
+        if rk is not None and key in self._z_cache:
+            self._z_cache.move_to_end(key)
+            return self._z_cache[key]
+        r = self.rows(rows)
+        xr = x[r]
+        base = self._base.get((tk, rk)) if rk is not None else None
+        Z = None
+        if base is not None and base[0] in self._x_cache:
+            xb = self._x_cache[base[0]][r]
+            diff = np.flatnonzero(np.any(xr != xb, axis=0))
+            if diff.size <= max(1, xr.shape[1] // 4):
+                Z = base[1] + (xr[:, diff] - xb[:, diff]) @ C[:, diff].T
+        if Z is None:
+            Z = xr @ C.T
+            if rk is not None:
+                self._base[(tk, rk)] = (xk, Z)
+        if rk is not None:
+            self._z_cache[key] = Z
+            if len(self._z_cache) > 10:
+                self._z_cache.popitem(last=False)
+        return Z
+
+    def stage_output(self, specs: dict[str, dict], stage: str, rows="all") -> np.ndarray:
+        """The model's quantity after ``stage``: "command" (T, 3N) light, "transport" or
+        "reading" (T, 3M) sensor light before the additive terms, on ``rows``."""
+        m = self.model(specs)
+        if stage == "command":
+            return self._command(m)[1][self.rows(rows)]
+        Z = self.transported(m, rows)
+        if stage == "transport":
+            return Z
+        return m.reading(Z, self.data.t[self.rows(rows)])
+
+    def predict(self, specs: dict[str, dict], rows="all") -> np.ndarray:
+        """Expected readings (n, 3M) on ``rows`` (noise-like effects left out)."""
         self.n_evals += 1
-        lib = [{"name": n, "params": p} for n, p in specs.items() if n not in PROBES]
+        m = self.model(specs)
+        r = self.rows(rows)
+        t = self.data.t[r]
+        Z = m.reading(self.transported(m, rows), t)
         extra = None
         for n, p in specs.items():
             if n in PROBES and hasattr(PROBES[n], "additive"):
-                a = PROBES[n].additive(p, self.data.t, self.ctx)
+                a = PROBES[n].additive(p, t, self.ctx)
                 extra = a if extra is None else extra + a
-        model = SensorModel(self.ctx, lib, checked=True)
-        P = model.predict(self.data.U, self.data.t, extra_additive=extra)
+        P = m.after_reading(Z, t, extra_additive=extra, expected=True)
         for n, p in specs.items():
             if n in PROBES and hasattr(PROBES[n], "on_prediction"):
                 P = P + PROBES[n].on_prediction(P, p, self.ctx)
         return P
 
-    def residual(self, specs: dict[str, dict]) -> np.ndarray:
-        """Measured minus predicted, (T, K) over the observed channels."""
-        return self.Yobs - self.predict(specs)[:, self.cols]
+    def linear_response(self, specs: dict[str, dict]) -> np.ndarray:
+        """(3M, 3N): the change of the readings per unit of fixture light, through the
+        transport and the reading stage at the log's middle time (clip stage left out)."""
+        m = self.model(specs)
+        C = self._transport(m)[1]
+        tm = np.full(C.shape[1], 0.5 * (self.ctx.t_start + self.ctx.t_end))
+        return m.reading(C.T.copy(), tm).T
+
+    def residual(self, specs: dict[str, dict], rows="all") -> np.ndarray:
+        """Measured minus predicted, (n, K) over the observed channels."""
+        r = self.rows(rows)
+        R = self.Yobs[r] - self.predict(specs, rows)[:, self.cols]
+        if self.shift is not None:
+            R = R - self.shift[r]
+        return R
+
+    def sse(self, specs: dict[str, dict], rows="train") -> float:
+        R = self.residual(specs, rows)
+        return float(np.einsum("ij,ij->", R, R))
 
     def n_params(self, specs: dict[str, dict]) -> int:
         return sum(effect(n).n_params(p, self.ctx) for n, p in specs.items())
 
     def score(self, specs: dict[str, dict], R: np.ndarray | None = None) -> Score:
-        R = self.residual(specs) if R is None else R
-        tr, te = R[self.data.train], R[self.data.test]
+        """Training and held-out SSE (``R``: the residual on all rows, if already known)."""
+        if R is None:
+            tr = self.residual(specs, "train")
+            te = self.residual(specs, "test")
+        else:
+            tr, te = R[self.data.train], R[self.data.test]
         return Score(float((tr ** 2).sum()), int(tr.size), float((te ** 2).sum()), int(te.size),
                      self.n_params(specs))
 
+    def score_rows(self, specs: dict[str, dict], rows) -> tuple[float, int]:
+        R = self.residual(specs, rows)
+        return float((R ** 2).sum()), int(R.size)
+
     # ---- fitting -----------------------------------------------------------------------
-    def fit(self, specs: dict[str, dict], free: list[str], *, max_nfev: int = 60) -> dict[str, dict]:
-        """Refit the continuous parameters of ``free`` effects jointly (others fixed)."""
+    def fit(self, specs: dict[str, dict], free: list[str], *, rows="train", max_nfev: int = 60,
+            with_cov: bool = False):
+        """Refit the continuous parameters of ``free`` effects jointly (others fixed) on
+        ``rows``. With ``with_cov``, also returns the normal matrix ``J^T J`` at the
+        solution and the element names/effects (for parameter uncertainties)."""
         ctx = self.ctx
         specs = dict(specs)
         effs = [effect(n) for n in free]
         vecs = [e.to_vector(specs[n], ctx) for e, n in zip(effs, free)]
         sizes = [v.size for v in vecs]
         if sum(sizes) == 0:
-            return specs
+            return (specs, None) if with_cov else specs
         x0 = np.concatenate(vecs)
         bl = [e.bounds(specs[n], ctx) for e, n in zip(effs, free)]
         lo = np.concatenate([b[0] for b in bl])
@@ -288,8 +417,15 @@ class Fitter:
         for e, n in zip(effs, free):
             fps.extend(footprint(e, specs[n], ctx))
         groups = _colour_groups(fps, 3 * ctx.M)
-        train = self.data.train
         offs = np.cumsum([0] + sizes)
+        K = self.cols.size
+        col_entries = []
+        for fp in fps:
+            if fp is None:
+                col_entries.append(np.arange(K))
+            else:
+                ch = self.pos[np.asarray(fp, int)]
+                col_entries.append(ch[ch >= 0])
 
         def unpack(x):
             s = dict(specs)
@@ -298,86 +434,102 @@ class Fitter:
             return s
 
         def resid(x):
-            return self.residual(unpack(x))[train]
+            return self.residual(unpack(x), rows)
 
-        def fun(x):
-            return resid(x).ravel()
+        def normal_equations(x, r0):
+            return _normal_equations(resid, x, r0, hi, groups, col_entries, self.jac_rows)
 
-        # sparsity: element e touches residual entries (train row, observed channel in fp)
-        Tn, K = int(train.sum()), self.cols.size
-        col_entries = []
-        for e_i, fp in enumerate(fps):
-            if fp is None:
-                ch = np.arange(K)
-            else:
-                ch = self.pos[fp]
-                ch = ch[ch >= 0]
-            col_entries.append(ch)
-        dense_cols = sum(c.size for c in col_entries) > 0.3 * K * x0.size
-        if not dense_cols:
-            rows = np.concatenate([(np.arange(Tn)[:, None] * K + ch[None, :]).ravel()
-                                   for ch in col_entries])
-            colidx = np.concatenate([np.full(Tn * ch.size, e_i) for e_i, ch in enumerate(col_entries)])
+        x, cost, A = levenberg_marquardt(resid, normal_equations, x0, lo, hi, max_iter=max_nfev)
+        out = unpack(x)
+        if not with_cov:
+            return out
+        r0 = resid(x)
+        A, g = normal_equations(x, r0)
+        info = {"A": A, "g": g, "sse": float((r0 ** 2).sum()), "n": int(r0.size), "x": x, "lo": lo,
+                "hi": hi, "offsets": offs, "names": list(free)}
+        return out, info
 
-        def jac(x):
-            r0 = resid(x)
-            D = np.zeros((Tn, K, x.size)) if dense_cols else None
-            vals = [None] * x.size
-            for g in groups:
-                h = 1e-6 * np.maximum(1.0, np.abs(x[g]))
-                h = np.where(x[g] + h > hi[g], -h, h)
-                xp = x.copy()
-                xp[g] += h
-                d = resid(xp) - r0
-                for e_i, hh in zip(g, h):
-                    ch = col_entries[e_i]
-                    if dense_cols:
-                        D[:, ch, e_i] = d[:, ch] / hh
-                    else:
-                        vals[e_i] = (d[:, ch] / hh).ravel()
-            if dense_cols:
-                return D.reshape(Tn * K, x.size)
-            return sparse.csr_matrix((np.concatenate(vals), (rows, colidx)), shape=(Tn * K, x.size))
-
-        x = levenberg_marquardt(fun, jac, x0, lo, hi, max_iter=max_nfev)
-        return unpack(x)
-
-    def screen(self, name: str, current: dict[str, dict]) -> dict[str, dict]:
-        """Best fit of candidate ``name`` alone on top of ``current`` (over its starts)."""
+    def screen(self, name: str, current: dict[str, dict]) -> dict[str, dict] | None:
+        """Best fit of candidate ``name`` alone on top of ``current`` (over its starts), on
+        the screening rows; ``None`` when the candidate has nothing to propose."""
         eff = effect(name)
         if hasattr(eff, "screen"):
             return eff.screen(self, current)
         best, best_sse = None, math.inf
-        Ytr = self.data.Y[self.data.train][:, self.cols]
+        Ytr = self.data.Y[self.rows("screen")][:, self.cols]
         for start in eff.starts(self.ctx, Ytr):
-            trial = self.fit({**current, name: start}, [name], max_nfev=25)
-            sse = self.score(trial).sse_train
+            trial = self.fit({**current, name: start}, [name], rows="screen", max_nfev=self.screen_iterations)
+            sse = self.sse(trial, "screen")
             if sse < best_sse:
                 best, best_sse = trial, sse
         return best
 
 
-def levenberg_marquardt(fun, jac, x0: np.ndarray, lo: np.ndarray, hi: np.ndarray, *,
-                        max_iter: int = 60, ftol: float = 1e-10, xtol: float = 1e-10) -> np.ndarray:
-    """Minimise ||fun(x)||^2 within [lo, hi]: damped Gauss-Newton (Levenberg-Marquardt,
+def _normal_equations(resid, x, r0, hi, groups, col_entries, jac_rows):
+    """J^T J (from at most ``jac_rows`` rows) and J^T r (all rows) by grouped forward
+    differences; each parameter's derivative is kept only on its footprint channels."""
+    n, K = r0.shape
+    p = x.size
+    sub = np.arange(n) if n <= jac_rows else np.unique(np.linspace(0, n - 1, jac_rows).round().astype(int))
+    scale = n / len(sub)
+    g = np.zeros(p)
+    V: list[np.ndarray | None] = [None] * p
+    for grp in groups:
+        h = 1e-6 * np.maximum(1.0, np.abs(x[grp]))
+        h = np.where(x[grp] + h > hi[grp], -h, h)
+        xp = x.copy()
+        xp[grp] += h
+        d = resid(xp) - r0
+        for e, he in zip(grp, h):
+            ch = col_entries[e]
+            v = d[:, ch] / he
+            g[e] = float(np.einsum("ij,ij->", v, r0[:, ch]))
+            V[e] = v[sub]
+    # per channel: the parameters touching it, then A = sum_k J_k^T J_k
+    touch: list[list[int]] = [[] for _ in range(K)]
+    slot: dict[tuple[int, int], int] = {}
+    for e, ch in enumerate(col_entries):
+        for j, k in enumerate(ch.tolist()):
+            slot[(e, k)] = j
+            touch[k].append(e)
+    A = np.zeros((p, p))
+    dense = sum(len(tk) for tk in touch) > 0.5 * K * p and p <= 400
+    if dense:
+        J = np.zeros((len(sub), K, p))
+        for e, ch in enumerate(col_entries):
+            J[:, ch, e] = V[e]
+        J = J.reshape(-1, p)
+        A = J.T @ J
+    else:
+        by_set: dict[tuple[int, ...], list[int]] = {}
+        for k, tk in enumerate(touch):
+            if tk:
+                by_set.setdefault(tuple(tk), []).append(k)
+        for tk, ks in by_set.items():
+            Jk = np.stack([np.stack([V[e][:, slot[(e, k)]] for e in tk], axis=1) for k in ks])  # (|ks|, s, |tk|)
+            Ak = np.einsum("kse,ksf->ef", Jk, Jk)
+            idx = np.asarray(tk)
+            A[np.ix_(idx, idx)] += Ak
+    return A * scale, g
+
+
+def levenberg_marquardt(resid, normal_equations, x0: np.ndarray, lo: np.ndarray, hi: np.ndarray, *,
+                        max_iter: int = 60, ftol: float = 1e-10, xtol: float = 1e-10):
+    """Minimise ||resid(x)||^2 within [lo, hi]: damped Gauss-Newton (Levenberg-Marquardt,
     Marquardt scaling) on the normal equations, steps projected onto the bounds.
 
-    The normal equations (p x p) keep each iteration to one matrix product of the
-    Jacobian, which stays fast even when the BLAS shares a busy machine (an SVD of the
-    whole Jacobian, as in scipy's trust-region solver, does not).
+    ``normal_equations(x, r)`` returns ``(J^T J, J^T r)``. The normal equations (p x p)
+    keep each iteration to products of the Jacobian, which stays fast even when the BLAS
+    shares a busy machine (an SVD of the whole Jacobian, as in scipy's trust-region
+    solver, does not). Returns (x, cost, J^T J of the last iteration).
     """
     x = np.clip(np.asarray(x0, float), lo, hi)
-    r = fun(x)
-    cost = float(r @ r)
+    r = resid(x)
+    cost = float(np.einsum("ij,ij->", r, r))
     lam = 1e-3
+    A = None
     for _ in range(max_iter):
-        J = jac(x)
-        if sparse.issparse(J):
-            A = (J.T @ J).toarray()
-            g = J.T @ r
-        else:
-            A = J.T @ J
-            g = J.T @ r
+        A, g = normal_equations(x, r)
         dA = np.diag(A).copy()
         dA = np.maximum(dA, 1e-12 * max(float(dA.max()), 1e-300))
         accepted = False
@@ -388,8 +540,8 @@ def levenberg_marquardt(fun, jac, x0: np.ndarray, lo: np.ndarray, hi: np.ndarray
                 lam *= 10.0
                 continue
             xn = np.clip(x + step, lo, hi)
-            rn = fun(xn)
-            cn = float(rn @ rn)
+            rn = resid(xn)
+            cn = float(np.einsum("ij,ij->", rn, rn))
             if np.isfinite(cn) and cn < cost:
                 accepted = True
                 break
@@ -402,7 +554,7 @@ def levenberg_marquardt(fun, jac, x0: np.ndarray, lo: np.ndarray, hi: np.ndarray
         lam = max(lam / 5.0, 1e-12)
         if done:
             break
-    return x
+    return x, cost, A
 
 
 def _colour_groups(fps: list[np.ndarray | None], n_channels: int) -> list[np.ndarray]:
@@ -428,7 +580,7 @@ def _colour_groups(fps: list[np.ndarray | None], n_channels: int) -> list[np.nda
 
 
 # ---------------------------------------------------------------------------------------
-# greedy selection
+# the search
 # ---------------------------------------------------------------------------------------
 @dataclass
 class Selection:
@@ -453,26 +605,178 @@ def heldout_z(R_old: np.ndarray, R_new: np.ndarray) -> float:
     return float(np.mean(d)) / (s / math.sqrt(d.size))
 
 
-def _backward(fitter: Fitter, current: dict, sc_cur: Score, R_cur: np.ndarray, newest: str,
-              bic_threshold: float, z_threshold: float):
-    """Drop earlier terms that the newest one made redundant.
+class _Search:
+    """State of one :func:`select_effects` run (the fitter, thresholds, progress)."""
 
-    A term stays only if it would still be admitted on top of the others (training BIC
-    drop > threshold and significant held-out gain); otherwise it is removed and the rest
-    refitted. Stops when every term passes.
-    """
-    test = fitter.data.test
+    def __init__(self, fitter: Fitter, candidates, probes, bic_threshold, z_threshold,
+                 n_polish, progress):
+        self.f = fitter
+        self.candidates = list(candidates)
+        self.probes = list(probes)
+        self.bic = bic_threshold
+        self.z = z_threshold
+        self.n_polish = n_polish
+        self.progress = progress or (lambda *a, **k: None)
+        self.t0 = time.perf_counter()
+
+    def say(self, stage: str, effect: str | None = None) -> None:
+        self.progress(stage, effect, time.perf_counter() - self.t0)
+
+    def evaluate(self, specs):
+        R_test = self.f.residual(specs, "test")
+        sc = self.f.score(specs)
+        return sc, R_test
+
+    def admissible(self, sc, R_test, sc_cur, R_cur_test, k: int = 1) -> tuple[bool, float, float]:
+        dbic = sc.bic_train - sc_cur.bic_train
+        z = heldout_z(R_cur_test, R_test)
+        return bool(dbic < -k * self.bic and z > self.z), dbic, z
+
+    def at_floor(self, specs) -> bool:
+        """Is the held-out residual already at the noise floor (standardised RMS <= 1.1)?
+        Then nothing is left for a pair or an exchange to explain."""
+        from .noise import estimate, standardised_rms
+
+        f = self.f
+        P = f.predict(specs)[:, f.cols]
+        nf = estimate(f.Yobs - P, P, f.data.U, f.data.t, f.Yobs, held_out=f.data.test)
+        te = f.data.test
+        ratio = standardised_rms((f.Yobs - P)[te], P[te], nf)
+        return ratio is not None and ratio <= 1.1
+
+    def screen_all(self, current, pool):
+        out = []
+        n0 = len(self.f.rows("screen"))
+        sse0, n = self.f.score_rows(current, "screen")
+        p0 = self.f.n_params(current)
+        for name in pool:
+            self.say("screening", name)
+            trial = self.f.screen(name, current)
+            if trial is None:
+                continue
+            sse, _ = self.f.score_rows(trial, "screen")
+            dbic = n * math.log(max(sse, 1e-300) / max(sse0, 1e-300)) + \
+                (self.f.n_params(trial) - p0) * math.log(max(n, 2))
+            out.append((dbic, name, trial))
+        del n0
+        out.sort(key=lambda x: x[0])
+        return out
+
+    def polish(self, trial):
+        specs = self.f.fit(trial, list(trial))
+        for n in list(specs):
+            if n == "occlusion":  # window edges: re-scanned on the training rows after the fit
+                specs = registry.effect(n).relocate(self.f, specs, "train")
+        return specs
+
+
+def select_effects(fitter: Fitter, candidates: list[str], *,
+                   probes: list[str] = ("step_change", "level_nonlinearity"),
+                   bic_threshold: float = 10.0, z_threshold: float = 3.0, max_effects: int = 6,
+                   n_polish: int = 3, start: list[str] | None = None,
+                   progress: Callable | None = None) -> Selection:
+    """The search of the module docstring. ``start`` (effect names) begins from a model
+    that already holds those effects (fitted), e.g. to test that a wrong first pick is
+    undone; ``progress(stage, effect, elapsed_s)`` is called as the search goes."""
+    S = _Search(fitter, candidates, probes, bic_threshold, z_threshold, n_polish, progress)
+    current: dict[str, dict] = {}
+    for name in start or []:
+        current = S.polish(fitter.screen(name, current) or {**current, name: effect(name).identity(fitter.ctx)})
+    sc_cur, R_cur = S.evaluate(current)
+    log: list[dict[str, Any]] = []
+    rounds = 0
+    last_screen: list = []
+    while rounds < max_effects + len(probes) + 2:
+        rounds += 1
+        pool = [c for c in S.candidates + S.probes if c not in current]
+        if not pool:
+            break
+        screened = S.screen_all(current, pool)
+        last_screen = screened
+        entry: dict[str, Any] = {"round": rounds, "current": list(current),
+                                 "rmse_test": sc_cur.rmse_test,
+                                 "screened": [{"name": n, "delta_bic_screen": d} for d, n, _ in screened]}
+        best = None
+        plausible = [s for s in screened if s[0] < -bic_threshold] or screened[:1]
+        chosen = plausible[:n_polish]
+        if len(plausible) > n_polish and current and not S.at_floor(current):
+            # far from the floor, a candidate may need the others refitted with it to show:
+            # every plausible library candidate is refitted jointly (up to 8)
+            extra = [s for s in plausible[n_polish:] if s[1] not in PROBES]
+            chosen = chosen + extra[:max(0, 8 - len(chosen))]
+        for _, name, trial in chosen:
+            S.say("fitting", name)
+            polished = S.polish(trial)
+            sc, R_new = S.evaluate(polished)
+            ok, dbic, z = S.admissible(sc, R_new, sc_cur, R_cur)
+            entry.setdefault("polished", []).append(
+                {"name": name, "rmse_test": sc.rmse_test, "delta_bic_train": dbic,
+                 "bic_test": sc.bic_test, "heldout_z": z, "admissible": ok})
+            if ok and (best is None or sc.bic_train < best[0].bic_train):
+                best = (sc, [name], polished, R_new)
+        if best is None and not any(n in PROBES for n in current) and not S.at_floor(current):
+            best = _try_pairs(S, current, screened, sc_cur, R_cur, entry)
+        if best is None:
+            entry["chosen"] = None
+            log.append(entry)
+            break
+        sc_cur, names, current, R_cur = best
+        entry["chosen"] = names[0] if len(names) == 1 else names
+        current, sc_cur, R_cur, removed = _backward(S, current, sc_cur, R_cur, names)
+        entry["removed"] = removed
+        current, sc_cur, R_cur, swapped = _displace_probes(S, current, sc_cur, R_cur)
+        if swapped:
+            entry["probe_replaced"] = swapped
+        log.append(entry)
+        if sum(1 for n in current if n not in PROBES) >= max_effects:
+            break
+    if not S.at_floor(current):
+        current, sc_cur, R_cur, exch = _exchange(S, current, sc_cur, R_cur)
+    else:
+        exch = []
+    if exch:
+        log.append({"round": "exchange", "swapped": exch})
+    current, swaps = _simplify(S, current, sc_cur)
+    if swaps:
+        log.append({"round": "simplify", "swapped": swaps})
+    del last_screen
+    return Selection(specs=current, log=log)
+
+
+def _try_pairs(S: _Search, current, screened, sc_cur, R_cur, entry):
+    """Two candidates that only together explain the data: the pairs of the three best
+    screened library candidates, fitted jointly; admissible with twice the BIC threshold."""
+    lib = [(d, n, t) for d, n, t in screened if n not in PROBES][:3]
+    best = None
+    for i in range(len(lib)):
+        for j in range(i + 1, len(lib)):
+            a, b = lib[i][1], lib[j][1]
+            S.say("fitting pair", f"{a}+{b}")
+            trial = dict(lib[i][2])
+            trial[b] = lib[j][2][b]
+            polished = S.polish(trial)
+            sc, R_new = S.evaluate(polished)
+            ok, dbic, z = S.admissible(sc, R_new, sc_cur, R_cur, k=2)
+            entry.setdefault("pairs", []).append({"names": [a, b], "delta_bic_train": dbic,
+                                                  "heldout_z": z, "admissible": ok})
+            if ok and (best is None or sc.bic_train < best[0].bic_train):
+                best = (sc, [a, b], polished, R_new)
+    return best
+
+
+def _backward(S: _Search, current: dict, sc_cur: Score, R_cur: np.ndarray, newest: list[str]):
+    """Drop earlier terms that the newest made redundant: a term stays only if it would
+    still be admitted on top of the others; otherwise it is removed and the rest refitted.
+    Stops when every term passes."""
     removed = []
     changed = True
     while changed and len(current) >= 2:
         changed = False
-        for other in [n for n in current if n != newest]:
+        for other in [n for n in current if n not in newest]:
             reduced = {k: v for k, v in current.items() if k != other}
-            reduced = fitter.fit(reduced, list(reduced))
-            R_red = fitter.residual(reduced)
-            sc_red = fitter.score(reduced, R_red)
-            keep = (sc_cur.bic_train - sc_red.bic_train < -bic_threshold
-                    and heldout_z(R_red[test], R_cur[test]) > z_threshold)
+            reduced = S.polish(reduced)
+            sc_red, R_red = S.evaluate(reduced)
+            keep, _, _ = S.admissible(sc_cur, R_cur, sc_red, R_red)
             if not keep:
                 current, sc_cur, R_cur = reduced, sc_red, R_red
                 removed.append(other)
@@ -481,108 +785,65 @@ def _backward(fitter: Fitter, current: dict, sc_cur: Score, R_cur: np.ndarray, n
     return current, sc_cur, R_cur, removed
 
 
-def select_effects(fitter: Fitter, candidates: list[str], *,
-                   probes: list[str] = ("step_change", "level_nonlinearity"),
-                   bic_threshold: float = 10.0, z_threshold: float = 3.0, max_effects: int = 6,
-                   n_polish: int = 3) -> Selection:
-    """Greedy forward selection (see module docstring)."""
-    current: dict[str, dict] = {}
-    R_cur = fitter.residual(current)
-    sc_cur = fitter.score(current, R_cur)
-    test = fitter.data.test
-    log: list[dict[str, Any]] = []
-    rounds = 0
-    while rounds < max_effects + len(probes):
-        rounds += 1
-        pool = [c for c in list(candidates) + list(probes) if c not in current]
-        if not pool:
-            break
-        screened = []
-        for name in pool:
-            trial = fitter.screen(name, current)
-            if trial is None:
-                continue
-            sc = fitter.score(trial)
-            screened.append((sc.bic_test, name, trial, sc))
-        screened.sort(key=lambda x: x[0])
-        entry: dict[str, Any] = {"round": rounds, "current": list(current),
-                                 "rmse_test": sc_cur.rmse_test,
-                                 "screened": [{"name": n, "rmse_test": s.rmse_test,
-                                               "delta_bic_train": s.bic_train - sc_cur.bic_train}
-                                              for _, n, _, s in screened]}
-        best = None
-        for _, name, trial, _ in screened[:n_polish]:
-            polished = fitter.fit(trial, list(trial))
-            R_new = fitter.residual(polished)
-            sc = fitter.score(polished, R_new)
-            dbic = sc.bic_train - sc_cur.bic_train
-            z = heldout_z(R_cur[test], R_new[test])
-            ok = dbic < -bic_threshold and z > z_threshold
-            entry.setdefault("polished", []).append(
-                {"name": name, "rmse_test": sc.rmse_test, "delta_bic_train": dbic,
-                 "bic_test": sc.bic_test, "heldout_z": z, "admissible": bool(ok)})
-            if ok and (best is None or sc.bic_train < best[0].bic_train):
-                best = (sc, name, polished, R_new)
-        if best is None:
-            entry["chosen"] = None
-            log.append(entry)
-            break
-        sc_cur, name, current, R_cur = best
-        entry["chosen"] = name
-        current, sc_cur, R_cur, removed = _backward(fitter, current, sc_cur, R_cur, name,
-                                                    bic_threshold, z_threshold)
-        entry["removed"] = removed
-        current, sc_cur, R_cur, swapped = _displace_probes(fitter, current, sc_cur, candidates,
-                                                           n_polish)
-        if swapped:
-            entry["probe_replaced"] = swapped
-        log.append(entry)
-        if sum(1 for n in current if n not in PROBES) >= max_effects:
-            break
-    current, swaps = _simplify(fitter, current, sc_cur)
-    if swaps:
-        log.append({"round": "simplify", "swapped": swaps})
-    return Selection(specs=current, log=log)
-
-
-def _displace_probes(fitter: Fitter, current: dict, sc_cur: Score, candidates: list[str],
-                     n_polish: int):
+def _displace_probes(S: _Search, current: dict, sc_cur: Score, R_cur: np.ndarray):
     """Prefer the library: a probe is replaced by a library effect that explains the data
     at least as well (lower training BIC with the rest refitted)."""
     swapped = []
     for probe in [n for n in current if n in PROBES]:
         base = {k: v for k, v in current.items() if k != probe}
-        pool = [c for c in candidates if c not in current]
-        screened = []
-        for name in pool:
-            trial = fitter.screen(name, base)
-            if trial is not None:
-                screened.append((fitter.score(trial).bic_train, name, trial))
-        screened.sort(key=lambda x: x[0])
-        for _, name, trial in screened[:n_polish]:
-            polished = fitter.fit(trial, list(trial))
-            R_new = fitter.residual(polished)
-            sc = fitter.score(polished, R_new)
+        pool = [c for c in S.candidates if c not in current]
+        screened = S.screen_all(base, pool)
+        for _, name, trial in screened[:S.n_polish]:
+            polished = S.polish(trial)
+            sc, R_new = S.evaluate(polished)
             if sc.bic_train < sc_cur.bic_train:
-                current, sc_cur = polished, sc
+                current, sc_cur, R_cur = polished, sc, R_new
                 swapped.append([probe, name])
                 break
-    R_cur = fitter.residual(current)
-    return current, fitter.score(current, R_cur), R_cur, swapped
+    return current, sc_cur, R_cur, swapped
 
 
-def _simplify(fitter: Fitter, current: dict, sc_cur: Score):
+def _exchange(S: _Search, current: dict, sc_cur: Score, R_cur: np.ndarray, passes: int = 2):
+    """Undo a greedy pick: each chosen library effect is replaced by each of the three
+    best-screening unchosen candidates (the rest refitted); the exchange is kept when the
+    training BIC falls by more than the threshold and the held-out error does not rise."""
+    swaps = []
+    for _ in range(passes):
+        improved = False
+        for name in [n for n in current if n not in PROBES]:
+            base = {k: v for k, v in current.items() if k != name}
+            pool = [c for c in S.candidates if c not in current]
+            if not pool:
+                return current, sc_cur, R_cur, swaps
+            for _, cand, trial in S.screen_all(base, pool)[:S.n_polish]:
+                S.say("exchanging", f"{name} -> {cand}")
+                polished = S.polish(trial)
+                sc, R_new = S.evaluate(polished)
+                if sc.bic_train - sc_cur.bic_train < -S.bic and heldout_z(R_cur, R_new) > 0:
+                    current, sc_cur, R_cur = polished, sc, R_new
+                    swaps.append([name, cand])
+                    improved = True
+                    break
+            if improved:
+                break
+        if not improved:
+            break
+    return current, sc_cur, R_cur, swaps
+
+
+def _simplify(S: _Search, current: dict, sc_cur: Score):
     """Replace an effect by the simpler effect nested in it (``Effect.simpler``, e.g. a
     constant ``offset`` inside the drifting ``ambient``) when training BIC prefers it."""
     swaps = []
+    f = S.f
     for name in list(current):
         simpler = getattr(effect(name), "simpler", None)
         if not simpler or simpler in current:
             continue
         trial = {(simpler if k == name else k): v for k, v in current.items()}
-        trial[simpler] = effect(simpler).identity(fitter.ctx)
-        trial = fitter.fit(trial, list(trial))
-        sc = fitter.score(trial)
+        trial[simpler] = effect(simpler).identity(f.ctx)
+        trial = S.polish(trial)
+        sc = f.score(trial)
         if sc.bic_train < sc_cur.bic_train:
             current, sc_cur = trial, sc
             swaps.append([name, simpler])

@@ -30,6 +30,10 @@ import numpy as np
 from ..bundle import CHANNELS, UserError, atomic_write_text
 
 MIN_ROWS = 10
+#: the largest magnitude accepted for a reading (in the file's units) or a time (s): beyond it
+#: a value is a corrupt cell or a unit mistake, and squares of it overflow
+MAX_READING = 1e9
+MAX_TIME_S = 1e12
 
 
 class LogError(UserError, ValueError):
@@ -175,6 +179,9 @@ def read_log(path: str | os.PathLike, bundle, *, units: str = "normalized",
                 raise LogError(f"{p}: line {line}, column {header[c].strip()!r}: missing or "
                                f"non-finite value ({what}); fill it in or delete the row{hint}")
             if kind is None:
+                if abs(v) > MAX_TIME_S:
+                    raise LogError(f"{p}: line {line}, column 't': {s} s is not a plausible time "
+                                   f"(|t| > {MAX_TIME_S:g} s); fix the value (seconds, any origin)")
                 t[r] = v
             elif kind == "u":
                 if v < -1e-9 or v > 1 + 1e-9:
@@ -182,6 +189,10 @@ def read_log(path: str | os.PathLike, bundle, *, units: str = "normalized",
                                    "is outside [0, 1]; commands are normalised (0 off, 1 full)")
                 U[r, j] = min(max(v, 0.0), 1.0)
             else:
+                if abs(v) > MAX_READING:
+                    raise LogError(f"{p}: line {line}, column {header[c].strip()!r}: {s} is not a "
+                                   f"plausible reading (|y| > {MAX_READING:g} in the file's units, "
+                                   f"{units}); fix the value, or the units (--units)")
                 Y[r, j] = v
         for c in other:
             extra[header[c].strip()].append(row[c])
@@ -206,6 +217,31 @@ def read_log(path: str | os.PathLike, bundle, *, units: str = "normalized",
         Y = Y / float(bundle.lux_per_unit)
     return MeasurementLog(t=t, U=U, Y=Y, observed=observed, extra=extra, dropped_rows=bad_rows,
                           path=p, units=units)
+
+
+def check_values(lg: MeasurementLog) -> None:
+    """The checks :func:`read_log` makes on values, for a log built in memory: finite
+    increasing times, commands in [0, 1], finite plausible readings where observed."""
+    where = str(lg.path) if lg.path else "log"
+    t, U, Y = np.asarray(lg.t, float), np.asarray(lg.U, float), np.asarray(lg.Y, float)
+    if t.ndim != 1 or len(t) < MIN_ROWS:
+        raise LogError(f"{where}: needs at least {MIN_ROWS} rows of times, got {t.shape}")
+    if not np.all(np.isfinite(t)) or np.any(np.abs(t) > MAX_TIME_S):
+        raise LogError(f"{where}: field 't': times must be finite and |t| <= {MAX_TIME_S:g} s")
+    if np.any(np.diff(t) <= 0):
+        i = int(np.argmax(np.diff(t) <= 0))
+        raise LogError(f"{where}: field 't': row {i + 1} (t = {t[i + 1]}) does not come after "
+                       f"row {i} (t = {t[i]}); times must strictly increase")
+    if not np.all(np.isfinite(U)) or np.any(U < -1e-9) or np.any(U > 1 + 1e-9):
+        bad = np.argwhere(~np.isfinite(U) | (U < -1e-9) | (U > 1 + 1e-9))[0]
+        raise LogError(f"{where}: field 'u' (row {bad[0]}, command column {bad[1]}): commands "
+                       "must be finite and in [0, 1]")
+    Yo = Y[:, np.asarray(lg.observed, bool)]
+    bad = ~np.isfinite(Yo) | (np.abs(np.nan_to_num(Yo)) > MAX_READING)
+    if bad.any():
+        r, c = np.argwhere(bad)[0]
+        raise LogError(f"{where}: field 'y' (row {r}, observed reading column {c}): "
+                       f"{Yo[r, c]!r} is not a finite plausible reading (|y| <= {MAX_READING:g})")
 
 
 def format_log(t: np.ndarray, U: np.ndarray, Y: np.ndarray, bundle, *,

@@ -13,7 +13,7 @@ import os
 
 from ..bundle import Bundle, BundleError, load_bundle
 from . import angular as _ang
-from . import effects as E
+from .base import Context, EffectError
 from .model import SensorModel, SensorPlant, normalise_specs
 
 
@@ -29,17 +29,17 @@ def plant_from_bundle(bundle: Bundle | str | os.PathLike, *, daylight: bool = Tr
     specs = list(b.extra.get("fixture_effects", [])) + list(b.extra.get("sensor_effects", []))
     baked = set((b.extra.get("calibration") or {}).get("baked_into_C", []))
     specs = [s for s in specs if s.get("name") not in baked]
-    ctx = E.Context.from_bundle(b)
+    ctx = Context.from_bundle(b)
     try:
         specs = normalise_specs(specs, ctx)
-    except E.EffectError as e:
+    except EffectError as e:
         raise BundleError(f"{b.path or 'bundle'}/manifest.json: field 'sensor_effects'/"
                           f"'fixture_effects': {e}") from None
     model = SensorModel(ctx, specs, checked=True)
     D = None
     if daylight and b.n_times:
         D = b.D
-        if model.has("angular_response"):
-            s_b = E.EFFECTS["angular_response"].weights(model.params["angular_response"], ctx)
-            D = _ang.daylight(b, s_b) if b.D_by_angle is not None else b.D
+        ws = model.daylight_weights()
+        if ws is not None and b.D_by_angle is not None:
+            D = _ang.daylight(b, ws)
     return model.plant(D=D, noise_std=noise_std, seed=seed)

@@ -29,7 +29,8 @@ from typing import Any, Iterable, Protocol
 import numpy as np
 
 from ..bundle import OutputError, atomic_write_files
-from . import effects as E
+from . import registry
+from .base import Context, EffectError
 from .logs import LogError, format_log
 from .model import SensorModel, SensorPlant
 
@@ -54,6 +55,7 @@ class LogPlan:
     n_random: int = 80                   # random multi-level commands
     random_levels: tuple[float, ...] = (0.0, 0.25, 0.5, 0.75, 1.0)
     closed_loop: ClosedLoop | None = None  # appended after the open-loop part (e.g. Exp-4)
+    sweep: bool = True                   # the identification sweeps (part 2)
 
     def open_loop(self, N: int, rng: np.random.Generator) -> tuple[np.ndarray, list[str]]:
         """Commands (R, 3N) and a phase label per row for parts 1-3."""
@@ -61,7 +63,7 @@ class LogPlan:
         z = np.zeros(3 * N)
         for _ in range(self.dark):
             rows.append(z), phase.append("dark")
-        for j in range(3 * N):
+        for j in range(3 * N if self.sweep else 0):
             for lev in list(self.levels) + [0.0]:
                 u = z.copy()
                 u[j] = lev
@@ -72,10 +74,11 @@ class LogPlan:
             u = rng.choice(lv, size=3 * N)
             for _ in range(self.hold):
                 rows.append(u), phase.append("random")
-        return np.array(rows), phase
+        return np.array(rows).reshape(-1, 3 * N), phase
 
     def n_open_loop(self, N: int) -> int:
-        return self.dark + 3 * N * (len(self.levels) + 1) * self.hold + self.n_random * self.hold
+        return self.dark + (3 * N * (len(self.levels) + 1) * self.hold if self.sweep else 0) + \
+            self.n_random * self.hold
 
     def duration(self, N: int) -> float:
         d = self.n_open_loop(N) * self.dt
@@ -94,8 +97,9 @@ class Twin(SensorPlant):
     """A Plant with hidden effects and noise; ``truth`` says what is hidden."""
 
     def __init__(self, bundle, model: SensorModel, *, noise_std: float, seed: int,
-                 plan: LogPlan, rng_schedule: np.random.Generator, noise_seed):
-        super().__init__(model, D=None, noise_std=noise_std, seed=noise_seed)
+                 plan: LogPlan, rng_schedule: np.random.Generator, noise_seed,
+                 noise_rel: float = 0.0):
+        super().__init__(model, D=None, noise_std=noise_std, noise_rel=noise_rel, seed=noise_seed)
         self.bundle = bundle
         self.seed = seed
         self.plan = plan
@@ -103,12 +107,14 @@ class Twin(SensorPlant):
 
     @property
     def truth(self) -> dict[str, Any]:
-        return {"effects": self.model.to_json(), "noise_std": self.noise_std, "seed": self.seed,
+        return {"effects": self.model.to_json(), "noise_std": self.noise_std,
+                "noise_rel": self.noise_rel, "seed": self.seed,
                 "bundle": str(self.bundle.path) if self.bundle.path else None,
                 "room": self.bundle.room, "plan": self.plan.to_json(),
                 "units": "normalized",
-                "note": "twin-generated log; 'effects' are the hidden truth (light_leak and "
-                        "sensor_power are outside the calibration library)"}
+                "note": "twin-generated log; 'effects' are the hidden truth (twin-only effects: "
+                        f"{', '.join(registry.twin_only())} are outside the calibration library); "
+                        "noise std = noise_std + noise_rel x reading"}
 
     def generate_log(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[str]]:
         """Run the plan; returns (t, U, Y, phase) of every measurement in time order."""
@@ -153,37 +159,41 @@ def truth_path(log_path: str | Path) -> Path:
 
 def make_twin(bundle, effects: Iterable[Any] | str = (), seed: int = 0, *,
               noise_std: float = 0.003, params: dict[str, dict] | None = None,
-              plan: LogPlan | None = None) -> Twin:
+              plan: LogPlan | None = None, noise_rel: float = 0.0) -> Twin:
     """A twin of ``bundle`` with hidden ``effects``.
 
     ``effects``: names (``"crosstalk,angular_response"`` or a list) whose parameters are drawn
     at random from ``seed`` unless given in ``params`` ({name: params}), or a list of
-    ``{"name", "params"}``. ``noise_std``: Gaussian sensor noise (normalised units).
-    The twin-only ``light_leak`` and ``sensor_power`` are allowed here (it is not in the calibration library).
+    ``{"name", "params"}``. Noise: Gaussian, std ``noise_std + noise_rel * reading``
+    (normalised units; ``noise_rel`` a fraction of the noise-free reading). Twin-only
+    effects (``light_leak``, ``sensor_power``, ``flicker``: outside the calibration library)
+    are allowed here.
     """
     plan = plan or LogPlan()
     ss = np.random.SeedSequence(int(seed))
     rng_params, rng_sched, rng_noise = (np.random.default_rng(s) for s in ss.spawn(3))
-    ctx = E.Context.from_bundle(bundle, 0.0, plan.duration(bundle.n_fixtures))
+    ctx = Context.from_bundle(bundle, 0.0, plan.duration(bundle.n_fixtures), plan.dt)
     params = dict(params or {})
     specs = []
     if isinstance(effects, str):
-        effects = E.parse_names(effects, allow_twin_only=True)
+        effects = registry.parse_names(effects, allow_twin_only=True)
     for e in effects:
         if isinstance(e, dict):
             name, p = e["name"], e.get("params")
         else:
             name, p = str(e), None
-        eff = E.get(name, allow_twin_only=True)
+        eff = registry.get(name, allow_twin_only=True)
         p = params.pop(name, p)
         if p is None:
             p = eff.random(rng_params, ctx)
         specs.append({"name": name, "params": p})
     if params:
-        raise E.EffectError(f"parameters given for effects not selected: {sorted(params)}; "
+        raise EffectError(f"parameters given for effects not selected: {sorted(params)}; "
                             "add them to --effects")
     model = SensorModel(ctx, specs, allow_twin_only=True)
     if model.has("angular_response") and bundle.C_by_angle is None:
-        raise E.EffectError("angular_response needs a bundle with C_by_angle")
+        raise EffectError("angular_response needs a bundle with C_by_angle")
+    if not (np.isfinite(noise_std) and noise_std >= 0 and np.isfinite(noise_rel) and noise_rel >= 0):
+        raise EffectError(f"noise must be finite and >= 0 (noise_std {noise_std}, noise_rel {noise_rel})")
     return Twin(bundle, model, noise_std=noise_std, seed=int(seed), plan=plan,
-                rng_schedule=rng_sched, noise_seed=rng_noise)
+                rng_schedule=rng_sched, noise_seed=rng_noise, noise_rel=noise_rel)

@@ -12,7 +12,7 @@ import math
 import numpy as np
 import pytest
 
-from lightloop.sensor_models import EFFECTS, Context, calibrate, metrics
+from lightloop.sensor_models import EFFECTS, Calibrator, Context, metrics
 from lightloop.sensor_models.calibration import REPORT_KEYS
 
 SIGMA = 0.003
@@ -49,10 +49,10 @@ TOL = {"gain": 0.005, "offset": 0.003, "matrix": 0.005, "n": 0.03, "gamma": 0.03
 
 
 def _check(bundle, tw, lg, res, expected):
-    names = [e["name"] for e in res.effects]
-    assert sorted(names) == sorted(expected), res.diagnostics["selection"]
+    names = [e["name"] for e in res.effects_]
+    assert sorted(names) == sorted(expected), res.diagnostics_["selection"]
     truth = {e["name"]: e["params"] for e in tw.truth["effects"]}
-    fit = {e["name"]: e["params"] for e in res.effects}
+    fit = {e["name"]: e["params"] for e in res.effects_}
     ctx = Context.from_bundle(bundle, lg.t[0], lg.t[-1])
     # readings clipped by a hidden saturation carry no information about what was added
     observable = np.ones(lg.Y.shape, bool) if "saturation" not in truth else \
@@ -60,7 +60,7 @@ def _check(bundle, tw, lg, res, expected):
     for n in expected:
         for k, err in _param_errors(n, truth[n], fit[n], lg.t, ctx, observable).items():
             assert err <= TOL[k], f"{n}.{k}: error {err} > tolerance {TOL[k]}"
-    r = res.report
+    r = res.report_
     assert r["rmse_after"] <= 1.1 * SIGMA, r            # held-out RMSE at the noise floor
     assert r["rmse_before"] > 3 * SIGMA                 # the effect was really there
     assert r["unexplained"] is False, r["unexplained_detail"]
@@ -72,7 +72,7 @@ def _check(bundle, tw, lg, res, expected):
                                        ("ambient", 19)])
 def test_single_hidden_effect(name, seed, toy32, twin_log):
     tw, lg = twin_log(toy32, [name], seed)
-    _check(toy32, tw, lg, calibrate(toy32, lg), [name])
+    _check(toy32, tw, lg, Calibrator().fit(toy32, lg), [name])
 
 
 @pytest.mark.parametrize("names,seed,controller", [
@@ -85,29 +85,29 @@ def test_single_hidden_effect(name, seed, toy32, twin_log):
 ])
 def test_pairs_of_hidden_effects(names, seed, controller, toy32, twin_log):
     tw, lg = twin_log(toy32, names, seed, controller=controller)
-    _check(toy32, tw, lg, calibrate(toy32, lg), names)
+    _check(toy32, tw, lg, Calibrator().fit(toy32, lg), names)
 
 
 @pytest.mark.parametrize("seed", [31, 32])
 def test_noise_only_gives_no_effect(seed, toy32, twin_log):
     _, lg = twin_log(toy32, [], seed)
-    res = calibrate(toy32, lg)
-    assert res.effects == []
-    assert res.report["unexplained"] is False
-    assert res.report["rmse_after"] == res.report["rmse_before"]
-    assert res.report["rmse_before"] == pytest.approx(SIGMA, rel=0.1)
-    assert res.diagnostics["decision"]["noise_floor"] == pytest.approx(SIGMA, rel=0.1)
+    res = Calibrator().fit(toy32, lg)
+    assert res.effects_ == []
+    assert res.report_["unexplained"] is False
+    assert res.report_["rmse_after"] == res.report_["rmse_before"]
+    assert res.report_["rmse_before"] == pytest.approx(SIGMA, rel=0.1)
+    assert res.diagnostics_["decision"]["noise_floor"] == pytest.approx(SIGMA, rel=0.1)
 
 
 def test_light_leak_is_unexplained_not_fitted_away(toy32, twin_log):
     tw, lg = twin_log(toy32, ["light_leak"], 41)
-    res = calibrate(toy32, lg)
-    assert res.effects == [], "a wrong library effect absorbed the leak"
-    r = res.report
+    res = Calibrator().fit(toy32, lg)
+    assert res.effects_ == [], "a wrong library effect absorbed the leak"
+    r = res.report_
     assert r["unexplained"] is True
     assert "step change" in r["unexplained_detail"]
     t_on = tw.truth["effects"][0]["params"]["t_on"]
-    t_c = res.diagnostics["probes_located"][0]["params"]["t_c"]
+    t_c = res.diagnostics_["probes_located"][0]["params"]["t_c"]
     assert abs(t_c - t_on) < 2.0  # located to a few samples
     # the strongest-hit sensor is named (the leak is strongest in one corner)
     amp = np.asarray(tw.truth["effects"][0]["params"]["amplitude"]).sum(axis=1)
@@ -117,15 +117,15 @@ def test_light_leak_is_unexplained_not_fitted_away(toy32, twin_log):
 
 def test_leak_with_real_effect_finds_effect_and_still_flags_leak(toy32, twin_log):
     tw, lg = twin_log(toy32, ["crosstalk", "light_leak"], 42)
-    res = calibrate(toy32, lg)
-    assert [e["name"] for e in res.effects] == ["crosstalk"]
-    assert res.report["unexplained"] is True
+    res = Calibrator().fit(toy32, lg)
+    assert [e["name"] for e in res.effects_] == ["crosstalk"]
+    assert res.report_["unexplained"] is True
 
 
 def test_report_keys_and_ashrae_metrics(toy32, twin_log):
     _, lg = twin_log(toy32, ["gain"], 51)
-    res = calibrate(toy32, lg)
-    assert tuple(res.report) == REPORT_KEYS
+    res = Calibrator().fit(toy32, lg)
+    assert tuple(res.report_)[:len(REPORT_KEYS)] == REPORT_KEYS
     # ASHRAE Guideline 14 by hand on a tiny example
     meas = np.array([2.0, 4.0, 6.0, 8.0])
     pred = np.array([2.5, 3.5, 6.0, 7.0])
@@ -140,6 +140,6 @@ def test_report_keys_and_ashrae_metrics(toy32, twin_log):
 def test_nonlinear_sensor_is_unexplained(seed, toy32, twin_log):
     """Another out-of-library effect: a power-law sensor response (twin-only)."""
     _, lg = twin_log(toy32, ["sensor_power"], seed)
-    res = calibrate(toy32, lg)
-    assert res.report["unexplained"] is True
-    assert "nonlinearity" in res.report["unexplained_detail"]
+    res = Calibrator().fit(toy32, lg)
+    assert res.report_["unexplained"] is True
+    assert "nonlinearity" in res.report_["unexplained_detail"]

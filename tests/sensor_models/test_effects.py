@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from lightloop.sensor_models import EFFECTS, LIBRARY, Context, EffectError, SensorModel
+from lightloop.sensor_models import EFFECTS, Context, EffectError, SensorModel, library, twin_only
 from lightloop.sensor_models.effects import parse_names, thermal_state
 
 
@@ -26,10 +26,16 @@ def drive(toy32):
     return U, t
 
 
+LIBRARY = ("gain", "offset", "crosstalk", "angular_response", "dimming_curve",
+           "thermal_droop", "saturation", "latency", "ambient", "drift", "channel_fault",
+           "address_swap", "occlusion", "quantization")
+TWIN_ONLY = ("light_leak", "sensor_power", "flicker")
+
+
 def test_library_names_are_exact():
-    assert LIBRARY == ("gain", "offset", "crosstalk", "angular_response", "dimming_curve",
-                       "thermal_droop", "saturation", "latency", "ambient")
-    assert set(LIBRARY) < set(EFFECTS)
+    assert library()[:len(LIBRARY)] == LIBRARY
+    assert set(twin_only()) >= set(TWIN_ONLY)
+    assert set(LIBRARY) | set(TWIN_ONLY) <= set(EFFECTS)
 
 
 @pytest.mark.parametrize("name", LIBRARY)
@@ -39,7 +45,7 @@ def test_identity_params_change_nothing(name, ctx, drive, toy32):
     np.testing.assert_allclose(y, U @ toy32.C.T, rtol=1e-12, atol=1e-12)
 
 
-@pytest.mark.parametrize("name", LIBRARY + ("light_leak", "sensor_power"))
+@pytest.mark.parametrize("name", LIBRARY + TWIN_ONLY)
 def test_random_params_are_json_and_round_trip(name, ctx, drive):
     U, t = drive
     p = EFFECTS[name].random(np.random.default_rng(1), ctx)

@@ -12,7 +12,7 @@ from lightloop.bundle import load_bundle, save_bundle
 from lightloop.controller.loop import LinearPlant
 from lightloop.scenario.simulate import simulate
 from lightloop.scenario.testbed import Exp4, plot_comparison, run_exp4
-from lightloop.sensor_models import LogPlan, calibrate, make_twin, plant_from_bundle, read_log
+from lightloop.sensor_models import Calibrator, LogPlan, make_twin, plant_from_bundle, read_log
 
 SIGMA = 0.003
 
@@ -30,11 +30,12 @@ def test_testbed_experiment_calibrated_matches_uncalibrated_does_not(tmp_path, t
                      plan=LogPlan(closed_loop=Exp4()))
     log, _ = twin.write_log(tmp_path / "measured.csv")
     h_in = hash_tree(bdir), hash_tree(log)
-    res = calibrate(bundle, read_log(log, bundle), tmp_path / "cal")
+    res = Calibrator().fit(bundle, read_log(log, bundle))
+    res.write(tmp_path / "cal")
     assert (hash_tree(bdir), hash_tree(log)) == h_in  # inputs untouched
-    assert sorted(e["name"] for e in res.effects) == ["angular_response", "crosstalk"]
-    assert res.report["unexplained"] is False
-    assert res.report["rmse_after"] < 1.1 * SIGMA < res.report["rmse_before"] / 5
+    assert sorted(e["name"] for e in res.effects_) == ["angular_response", "crosstalk"]
+    assert res.report_["unexplained"] is False
+    assert res.report_["rmse_after"] < 1.1 * SIGMA < res.report_["rmse_before"] / 5
 
     # the experiment: measured (a fresh run of the real room), calibrated, uncalibrated
     real = run_exp4(bundle, make_twin(bundle, twin.truth["effects"], seed=7, noise_std=SIGMA,
@@ -74,7 +75,8 @@ def test_calibrated_bundle_round_trip_and_plant(tmp_path, toy32, twin_log, hash_
     """Fixture-side (nonlinear) effects are replayed by plant_from_bundle from the saved
     bundle; the baked linear ones by its C."""
     tw, lg = twin_log(toy32, ["dimming_curve", "crosstalk"], 61)
-    res = calibrate(toy32, lg, tmp_path / "out", plots=False)
+    res = Calibrator(plots=False).fit(toy32, lg)
+    res.write(tmp_path / "out")
     b = load_bundle(tmp_path / "out" / "bundle")
     assert [e["name"] for e in b.extra["fixture_effects"]] == ["dimming_curve"]
     assert [e["name"] for e in b.extra["sensor_effects"]] == ["crosstalk"]
@@ -94,7 +96,7 @@ def test_calibrated_bundle_round_trip_and_plant(tmp_path, toy32, twin_log, hash_
     # a bundle without effects is the ideal linear plant
     ideal = plant_from_bundle(toy32)
     np.testing.assert_allclose(ideal.measure(U[3], 0.0, 0), toy32.C @ U[3])
-    assert tuple(json.loads((tmp_path / "out" / "report.json").read_text())) == (
+    assert tuple(json.loads((tmp_path / "out" / "report.json").read_text()))[:9] == (
         "effects", "rmse_before", "rmse_after", "cv_rmse_before", "cv_rmse_after",
         "nmbe_before", "nmbe_after", "unexplained", "unexplained_detail")
 
@@ -104,7 +106,7 @@ def test_simulate_with_calibrated_bundle_dir_replays_fixture_effects(tmp_path, t
     effects (here a dimming curve): the run equals the one through the noise-free twin, and
     differs from the ideal linear plant."""
     tw, lg = twin_log(toy32, ["dimming_curve"], 5)
-    calibrate(toy32, lg, tmp_path / "out", plots=False)
+    Calibrator(plots=False).fit(toy32, lg).write(tmp_path / "out")
     kw = dict(weights=(1.0, 0.01, 0.0), daylight=False, steps=12, iterations=10,
               step_seconds=5.0, initial_u=(0.0, 0.0, 0.0))
     via_dir, _ = simulate(toy32, plant=tmp_path / "out" / "bundle", **kw)
