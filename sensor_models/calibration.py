@@ -11,7 +11,7 @@ writes the outputs (:mod:`.outputs`). Steps (docs/calibration.md):
 2. search the library (:func:`.fitting.select_effects`), with probes for structure
    outside it;
 3. **refit and verify**: refit the chosen library effects without the probes, judge each
-   (:mod:`.trust`: held-out contribution, uncertainty, practical size, bounds, stability),
+   (:mod:`.trust`: held-out contribution, uncertainty, practical size, bounds, consistency),
    keep the confirmed ones and refit them; the calibrated bundle is written only if that
    model predicts the held-out rows no worse than the input bundle -- and the report
    describes exactly the model written;
@@ -283,15 +283,8 @@ class Calibrator:
         for rnd in range(3):
             if not written:
                 break
-            structure = None
-            if rnd == 0:  # the stability check: is an effect absorbing unexplained structure?
-                tests, preds = D.structure_tests(fitter, written, with_predictions=True)
-                sig = {k: v for k, v in tests.items()
-                       if v["explained"] >= self.structure_threshold and v["z"] > F.Z_STRUCTURE}
-                if sig:
-                    structure = preds[max(sig, key=lambda k: sig[k]["explained"])]
             judged = trust.assess(fitter, written, info=info, z_threshold=self.z_threshold,
-                                  min_size=min_size, structure=structure,
+                                  min_size=min_size, probes={p["name"]: p["params"] for p in sel.probes},
                                   progress=lambda st, ef: self._say(st, ef))
             judged_by.update({j["name"]: j for j in judged})
             keep = [j["name"] for j in judged if j["verdict"] == "confirmed"]
@@ -327,7 +320,7 @@ class Calibrator:
                 quant = {"step": q, "origin": o}
                 verdicts.append({"name": "quantization", "verdict": "confirmed",
                                  "heldout_contribution": None, "size": {"step": q},
-                                 "uncertainty": {}, "at_bound": [], "stability": None,
+                                 "uncertainty": {}, "at_bound": [], "consistency": None,
                                  "reason": "", "evidence": "every reading is on the lattice"})
         # 4. verdict on what the written model leaves: the probes the search kept (refitted
         # on top of it, a step located on all rows), then generic tests on what is left
@@ -335,10 +328,9 @@ class Calibrator:
         P_all = fitter.predict(written)[:, fitter.cols]
         R_all = Yobs - P_all
         ratio = NZ.standardised_rms(R_all[test], P_all[test], floor)
-        with_probes = dict(written)
         located = []
-        if sel.probes:
-            with_probes.update({pr["name"]: pr["params"] for pr in sel.probes})
+        if sel.probes:  # the probes the search kept, refitted on top of the written model
+            with_probes = {**written, **{pr["name"]: pr["params"] for pr in sel.probes}}
             with_probes = fitter.fit(with_probes, [pr["name"] for pr in sel.probes])
             sse_w = float((R_all[test] ** 2).sum())
             for pr in sel.probes:
@@ -348,13 +340,14 @@ class Calibrator:
                 if pr["name"] == "step_change":
                     params = PROBES["step_change"].screen(fitter, written, rows="all")["step_change"]
                 located.append({"name": pr["name"], "params": params, "share": share})
-        tests = D.structure_tests(fitter, with_probes)
+        tests, sequence = D.explain_sequence(fitter, written, threshold=self.structure_threshold,
+                                             z_min=F.Z_STRUCTURE)
         excess = None
         if ratio is not None and ratio > self.excess_threshold:
             per = (R_all[test] ** 2).mean(0) / np.maximum(floor.sd(P_all[test]) ** 2, 1e-300).mean(0)
             excess = {"ratio": ratio, "per_channel": (per - 1.0).tolist()}
-        found = F.locate(fitter, located, tests, ctx, structure_threshold=self.structure_threshold,
-                         excess=excess, swap_hint="address_swap" not in candidates)
+        found = F.locate(fitter, located, sequence, ctx, excess=excess,
+                         untried=frozenset(registry.library()) - set(candidates))
         unexplained = bool(found)
         detail = self._detail(found, written, floor, ratio, rmse1 if written else rmse0, bundle_reason)
 

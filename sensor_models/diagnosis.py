@@ -231,30 +231,42 @@ def _fit_eval(X: np.ndarray, R: np.ndarray, train: np.ndarray, test: np.ndarray,
 def periodogram_peak(R: np.ndarray, t: np.ndarray, U: np.ndarray) -> dict[str, float] | None:
     """The strongest period of the residual that the commands do not share.
 
-    Uniformly spaced logs only (the median spacing; rows off it are skipped). Power per
-    frequency is summed over channels; frequencies where the commands' own power is more
-    than a tenth of its peak are excluded (a response to the commands is not "unrelated")."""
+    Uniformly spaced logs only (the median spacing; 90 % of the rows on it). The residual's
+    linear dependence on the current and previous commands is removed first; then the
+    power per frequency is summed over channels, frequencies with fewer than three periods
+    in the log are skipped, and the peak must stand 10 x above the median power where the
+    commands' own power is no more than 3 x its median (a command frequency is not
+    "unrelated"). Returns the frequency and the peak-to-median ratio, or None."""
     if len(t) < 32:
         return None
     dt = float(np.median(np.diff(t)))
     if not dt > 0 or np.mean(np.abs(np.diff(t) - dt) <= 1e-6 * dt) < 0.9:
         return None
-    x = R - R.mean(axis=0)
+    Up = np.vstack([np.zeros((1, U.shape[1])), U[:-1]])
+    X = np.c_[np.ones(len(t)), U, Up]
+    W = np.linalg.lstsq(X, R, rcond=None)[0]
+    x = R - X @ W
     n = len(x)
-    Fr = np.abs(np.fft.rfft(x, axis=0)) ** 2
-    Fu = np.abs(np.fft.rfft(U - U.mean(axis=0), axis=0)) ** 2
+    pr = (np.abs(np.fft.rfft(x, axis=0)) ** 2).sum(axis=1)
+    pu = (np.abs(np.fft.rfft(U - U.mean(axis=0), axis=0)) ** 2).sum(axis=1)
     f = np.fft.rfftfreq(n, dt)
-    pr = Fr.sum(axis=1)
-    pu = Fu.sum(axis=1)
-    lo = max(3, int(n * dt / max(t[-1] - t[0], dt) * 3))   # at least ~3 periods in the log
-    ok = np.zeros(len(f), bool)
-    ok[lo:] = True
-    ok &= pu <= 0.1 * max(float(pu[lo:].max()) if pu[lo:].size else 0.0, 1e-300)
-    if not ok.any():
+    lo = 3                                   # three periods in the log
+    if len(f) <= lo + 4:
         return None
-    i = int(np.flatnonzero(ok)[np.argmax(pr[ok])])
-    bg = float(np.median(pr[ok])) or 1e-300
-    return {"frequency_hz": float(f[i]), "power_ratio": float(pr[i] / bg)}
+
+    def local_median(p: np.ndarray, i: int, half: int = 20) -> float:
+        a, b = max(lo, i - half), min(len(p), i + half + 1)
+        nb = np.r_[p[a:max(a, i - 1)], p[min(b, i + 2):b]]
+        return max(float(np.median(nb)) if nb.size else float(np.median(p[lo:])), 1e-300)
+
+    order = lo + np.argsort(-pr[lo:])
+    for i in order[:8]:                      # the strongest lines, best first
+        i = int(i)
+        if pr[i] < 10.0 * local_median(pr, i):
+            break
+        if pu[i] <= 3.0 * local_median(pu, i):   # not a line of the commands' spectrum
+            return {"frequency_hz": float(f[i]), "power_ratio": float(pr[i] / local_median(pr, i))}
+    return None
 
 
 def structure_tests(fitter: Fitter, specs: dict[str, dict], *, with_predictions: bool = False):
@@ -282,13 +294,21 @@ def structure_tests(fitter: Fitter, specs: dict[str, dict], *, with_predictions:
     X = np.c_[np.ones(len(d.t)), d.U, Up]
     f, z, W, Rn = _fit_eval(X, R, tr, te, ridge=1e-3)
     preds["inputs"] = X @ W
-    # share per command column c: the held-out SSE its terms (current + previous) explain
+    # which command drives it: per fixture channel c, the rank-1 model R(t) ~ (a + b u_c(t))
+    # G[:, c] (G the model's linear response: the readings c lights) -- the spatial pattern
+    # tells apart commands that a closed loop moves together
+    G = fitter.linear_response(specs)[fitter.cols]                 # (K, 3N)
+    g2 = np.maximum((G ** 2).sum(0), 1e-300)
+    Q = R @ G                                                      # (T, 3N)
     n3 = d.U.shape[1]
     contrib = np.zeros(n3)
     for c in range(n3):
-        part = np.outer(X[te][:, 1 + c], W[1 + c]) + np.outer(X[te][:, 1 + n3 + c], W[1 + n3 + c])
-        contrib[c] = float(((R[te] ** 2) - (R[te] - part) ** 2).sum())
-    out["inputs"] = {"explained": f, "z": z, "per_command": (contrib / max(sse0, 1e-300)).tolist(),
+        A = np.c_[np.ones(len(d.t)), d.U[:, c]]
+        coef = np.linalg.lstsq(A, Q[:, c] / g2[c], rcond=None)[0]
+        fit_c = A @ coef
+        contrib[c] = float(g2[c] * (fit_c ** 2).sum())
+    sse_all = max(float((R ** 2).sum()), 1e-300)
+    out["inputs"] = {"explained": f, "z": z, "per_command": (contrib / sse_all).tolist(),
                      "per_channel": (((R[te] ** 2) - Rn ** 2).sum(0) / max(sse0, 1e-300)).tolist()}
     # cubic in predicted level, per channel
     Rn_all = np.zeros_like(R[te])
@@ -310,9 +330,10 @@ def structure_tests(fitter: Fitter, specs: dict[str, dict], *, with_predictions:
     trial = PROBES["step_change"].screen(fitter, specs)
     Rn = fitter.residual(trial)
     preds["step"] = R - Rn
+    where = PROBES["step_change"].screen(fitter, specs, rows="all")["step_change"]  # located on all rows
     out["step"] = {"explained": 1.0 - float((Rn[te] ** 2).sum()) / max(sse0, 1e-300),
-                   "z": heldout_z(R[te], Rn[te]), "t_c": trial["step_change"]["t_c"],
-                   "amplitude": trial["step_change"]["amplitude"]}
+                   "z": heldout_z(R[te], Rn[te]), "t_c": where["t_c"],
+                   "amplitude": where["amplitude"]}
     # a window on one sensor (located on all rows; judged on the held-out rows inside it)
     best = None
     ctx = fitter.ctx
@@ -362,26 +383,67 @@ def structure_tests(fitter: Fitter, specs: dict[str, dict], *, with_predictions:
     pk = periodogram_peak(R, d.t, d.U)
     if pk is not None:
         w = 2 * np.pi * pk["frequency_hz"] * d.t
-        X = np.c_[np.ones_like(w), np.sin(w), np.cos(w)]
-        f, z, W, Rn = _fit_eval(X, R, tr, te)
+        X = np.c_[np.sin(w), np.cos(w)]
+        Rc = R - R[tr].mean(axis=0)          # the oscillation, not the level
+        f, z, W, Rn = _fit_eval(X, Rc, tr, te)
+        f = 1.0 - float((Rn ** 2).sum()) / max(sse0, 1e-300)
+        z = heldout_z(R[te], Rn)
         preds["periodic"] = X @ W
-        amp = np.hypot(W[1], W[2])
+        amp = np.hypot(W[0], W[1])
         out["periodic"] = {"explained": f, "z": z, **pk, "amplitude": amp.tolist(),
-                           "span": _active_span(d.t, X[:, 1:], R, W[1:])}
+                           "span": _active_span(d.t, X, Rc, W, pk["frequency_hz"])}
     return (out, preds) if with_predictions else out
 
 
-def _active_span(t: np.ndarray, S: np.ndarray, R: np.ndarray, W: np.ndarray) -> list[float]:
-    """Where a fitted sinusoid is present: windows of ~3 periods in which its least-squares
-    amplitude is above half its largest; [t_first, t_last]."""
+def explain_sequence(fitter: Fitter, specs: dict[str, dict], *, threshold: float,
+                     z_min: float, most: int = 4):
+    """Explain the residual of ``specs`` away one structure at a time: run every test, take
+    the one that explains most (share >= ``threshold``, z > ``z_min``), subtract what it
+    predicts, and test again on what is left (at most ``most`` times). Returns the tests of
+    the first pass (the final residual's) and [(kind, test, share of the original held-out
+    residual)] in the order found."""
+    sse0 = max(float((fitter.residual(specs, "test") ** 2).sum()), 1e-300)
+    first, found = None, []
+    shift = np.zeros_like(fitter.Yobs)
+    try:
+        for _ in range(most):
+            fitter.shift = shift
+            tests, preds = structure_tests(fitter, specs, with_predictions=True)
+            if first is None:
+                first = tests
+            sig = {k: v for k, v in tests.items() if v["explained"] >= threshold and v["z"] > z_min}
+            if not sig:
+                break
+            best = max(sig, key=lambda k: sig[k]["explained"])
+            rem = float((fitter.residual(specs, "test") ** 2).sum())
+            share = tests[best]["explained"] * rem / sse0
+            same = [i for i, (k, _, _) in enumerate(found) if k == best]
+            if same:  # more of a shape already found (a windowed oscillation, a second step)
+                k, v, sh = found[same[0]]
+                found[same[0]] = (k, v, sh + share)
+            else:
+                found.append((best, tests[best], share))
+            shift = shift + preds[best]
+    finally:
+        fitter.shift = None
+    return first, found
+
+
+def _active_span(t: np.ndarray, S: np.ndarray, R: np.ndarray, W: np.ndarray,
+                 frequency_hz: float) -> list[float]:
+    """Where a fitted oscillation is present: in windows of three periods (each window's
+    mean removed) its least-squares amplitude relative to the whole fit; [t_first, t_last]
+    of the windows above half the largest."""
     n = len(t)
-    win = max(8, n // 40)
+    dt = float(np.median(np.diff(t))) if n > 1 else 1.0
+    win = int(min(n, max(8, round(3.0 / max(frequency_hz * dt, 1e-9)))))
     pat = S @ W                                  # (T, K) the fitted oscillation
     score = []
-    for a in range(0, n - win + 1, max(1, win // 2)):
-        p = pat[a:a + win]
+    for a in range(0, n - win + 1, max(1, win // 3)):
+        p = pat[a:a + win] - pat[a:a + win].mean(axis=0)
+        r = R[a:a + win] - R[a:a + win].mean(axis=0)
         den = float((p ** 2).sum())
-        score.append((a, float((R[a:a + win] * p).sum()) / den if den > 0 else 0.0))
+        score.append((a, float((r * p).sum()) / den if den > 0 else 0.0))
     if not score:
         return [float(t[0]), float(t[-1])]
     mx = max(s for _, s in score)

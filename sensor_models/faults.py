@@ -164,12 +164,17 @@ class Drift(Effect):
         for p in out:
             lo, hi = self.bounds(p, ctx)
             p["rate_per_h"] = np.clip(np.asarray(p["rate_per_h"]).ravel(), lo, hi).reshape(-1, 3).tolist()
-            for shape in ("linear", "exponential"):
-                trial = {**current, self.name: {**p, "shape": shape}}
-                sse = fitter.sse(trial, rows=rws)
-                if sse < best_sse:
-                    best, best_sse = trial, sse
-        return best
+            trial = {**current, self.name: p}
+            sse = fitter.sse(trial, rows=rws)
+            if sse < best_sse:
+                best, best_sse = trial, sse
+        # the shape: both, from the linear solution, a few iterations each
+        shaped = []
+        for shape in ("linear", "exponential"):
+            t_ = {**best, self.name: {**best[self.name], "shape": shape}}
+            t_ = fitter.fit(t_, [self.name], rows=rws, max_nfev=fitter.screen_iterations)
+            shaped.append((fitter.sse(t_, rows=rws), shape, t_))
+        return min(shaped, key=lambda x: x[0])[2]
 
 
 # ---------------------------------------------------------------------------------------

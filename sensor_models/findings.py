@@ -79,17 +79,17 @@ def _per_channel(fitter, per: list[float]) -> list[str]:
     return [ctx.channel_name(int(fitter.cols[i])) for i in idx]
 
 
-def locate(fitter, probes: list[dict], tests: dict[str, dict], ctx: Context, *,
-           structure_threshold: float, excess: dict | None,
-           swap_hint: bool = True) -> list[dict[str, Any]]:
-    """The findings (see module docstring), largest share first. ``probes``: the probes
-    the search kept, located on all rows, with the ``share`` of the written model's
-    held-out residual each explains; ``tests``: the structure tests on what the written
-    model and the probes leave; ``excess``: {"ratio", "per_channel"} when the held-out
-    residual is above the noise floor. ``swap_hint``: suggest address_swap for a command
-    finding naming two fixtures (when it was not among the candidates)."""
+def locate(fitter, probes: list[dict], found: list[tuple[str, dict, float]], ctx: Context, *,
+           excess: dict | None, untried: frozenset = frozenset()) -> list[dict[str, Any]]:
+    """The findings (see module docstring), in the order they explain the residual away.
+    ``found``: [(test kind, test, share)] from :func:`.diagnosis.explain_sequence`;
+    ``probes``: the probes the search kept (with the ``share`` each explains), reported
+    when no test of their kind was found; ``excess``: {"ratio", "per_channel"} when the
+    held-out residual is above the noise floor. ``untried``: library effects that were not
+    candidates (a command finding suggests the ones it looks like)."""
     out: list[dict] = []
-    sig = {k: v for k, v in tests.items() if v["explained"] >= structure_threshold and v["z"] > Z_STRUCTURE}
+    if found:  # the probes' structure is among what the tests explain away
+        probes = []
     for pr in probes:
         if pr["name"] == "step_change":
             amp = np.asarray(pr["params"]["amplitude"], float)
@@ -118,9 +118,8 @@ def locate(fitter, probes: list[dict], tests: dict[str, dict], ctx: Context, *,
             out.append(_finding("level", max(share, 0.0), channels=[CHANNELS[worst]],
                                 evidence={"knots": xk.tolist(), "values": vk.tolist(),
                                           "probe": "level_nonlinearity"}, words=words))
-    for kind, v in sig.items():
+    for kind, v, share in found:
         f = None
-        share = v["explained"]
         if kind == "inputs":
             ncmd = np.asarray(v["per_command"])
             top = _top(ncmd, [], 0.8, 4)
@@ -133,10 +132,14 @@ def locate(fitter, probes: list[dict], tests: dict[str, dict], ctx: Context, *,
                 if fid not in fx:
                     fx.append(fid)
             tot = max(float(np.maximum(ncmd, 0).sum()), 1e-300)
-            hint = ""
-            if swap_hint and len(fx) >= 2 and len(cmds) >= 2:
-                hint = (f"; if {' and '.join(fx[:2])} light each other's part of the room, their "
-                        "addresses may be swapped (try --effects address_swap)")
+            ideas = [w for w, ok in (
+                (f"{fx[0]} and {fx[1]} wired to each other's addresses (address_swap)",
+                 "address_swap" in untried and len(fx) >= 2),
+                (f"a dead, stuck or capped LED channel {cmds[0] if cmds else ''} (channel_fault)",
+                 "channel_fault" in untried and bool(cmds)),
+                ("lumen depreciation (drift)", "drift" in untried)) if ok]
+            hint = ("; it looks like " + " or ".join(ideas) + ", which were not tried (add them "
+                    "to --effects)") if ideas else ""
             drivers = (", ".join(f"{c} ({100 * max(ncmd[i], 0) / tot:.0f} %)" for c, i in zip(cmds, top))
                        if cmds else f"the commands jointly ({100 * share:.0f} % of it)")
             words = (f"residual is driven by command {drivers}, seen at {where} -- a transport "
@@ -156,8 +159,11 @@ def locate(fitter, probes: list[dict], tests: dict[str, dict], ctx: Context, *,
             amp = np.asarray(v["amplitude"], float)
             mag = np.abs(amp).sum(axis=1)
             top = _top(mag, ctx.sensor_ids, 0.8, 4)
-            words = (f"a step-like change near t = {v['t_c']:.4g} s, most at "
-                     + ", ".join(ctx.sensor_ids[i] for i in top))
+            words = (f"a step change at t = {v['t_c']:.4g} s: readings shift and stay shifted, most at "
+                     + ", ".join(f"{ctx.sensor_ids[i]} ({'+' if amp[i].sum() >= 0 else '-'}{mag[i] / 3:.3g})"
+                                 for i in top)
+                     + " (mean over r, g, b) -- like a light source switching on or off during "
+                       "the log (a light leak, a door, an unlogged lamp)")
             f = _finding("step", share, sensors=[ctx.sensor_ids[i] for i in top], t_start=v["t_c"],
                          evidence={"amplitude": amp.tolist()}, words=words)
         elif kind == "periodic":
@@ -207,8 +213,6 @@ def locate(fitter, probes: list[dict], tests: dict[str, dict], ctx: Context, *,
                  f"largest at {where}")
         out.append(_finding("excess", 0.0, sensors=sens, channels=chs,
                             evidence={"rmse_over_noise_floor": excess["ratio"]}, words=words))
-    # one finding per kind and shape, largest first; the test that explains most leads
-    out.sort(key=lambda f: -f["share_of_residual"])
     return out
 
 

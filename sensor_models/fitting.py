@@ -22,7 +22,7 @@
   effect that explains the data as well. When no single candidate is admissible (and no
   probe has been taken), pairs of the three best screened candidates are tried jointly (two effects that only together explain
   the data); when the forward search ends, each chosen effect is exchanged for each
-  unchosen one that screens well (so an early greedy pick that a better effect explains
+  of the two unchosen ones that screen best (so an early greedy pick that a better effect explains
   away does not stay). Pairs and exchanges are tried only while the held-out residual is
   above the noise floor: at the floor nothing is left for them to explain. Finally an effect is replaced by the simpler effect nested in it
   when BIC prefers that (ambient -> offset).
@@ -662,8 +662,10 @@ class _Search:
         out.sort(key=lambda x: x[0])
         return out
 
-    def polish(self, trial):
-        specs = self.f.fit(trial, list(trial))
+    def polish(self, trial, *, quick: bool = False):
+        """Refit every effect of ``trial`` jointly (``quick``: 15 iterations, enough to
+        judge admission; the chosen candidate is then refitted in full)."""
+        specs = self.f.fit(trial, list(trial), max_nfev=15 if quick else 60)
         for n in list(specs):
             if n == "occlusion":  # window edges: re-scanned on the training rows after the fit
                 specs = registry.effect(n).relocate(self.f, specs, "train")
@@ -706,7 +708,7 @@ def select_effects(fitter: Fitter, candidates: list[str], *,
             chosen = chosen + extra[:max(0, 8 - len(chosen))]
         for _, name, trial in chosen:
             S.say("fitting", name)
-            polished = S.polish(trial)
+            polished = S.polish(trial, quick=True)
             sc, R_new = S.evaluate(polished)
             ok, dbic, z = S.admissible(sc, R_new, sc_cur, R_cur)
             entry.setdefault("polished", []).append(
@@ -720,7 +722,9 @@ def select_effects(fitter: Fitter, candidates: list[str], *,
             entry["chosen"] = None
             log.append(entry)
             break
-        sc_cur, names, current, R_cur = best
+        _, names, current, _ = best
+        current = S.polish(current)
+        sc_cur, R_cur = S.evaluate(current)
         entry["chosen"] = names[0] if len(names) == 1 else names
         current, sc_cur, R_cur, removed = _backward(S, current, sc_cur, R_cur, names)
         entry["removed"] = removed
@@ -754,7 +758,7 @@ def _try_pairs(S: _Search, current, screened, sc_cur, R_cur, entry):
             S.say("fitting pair", f"{a}+{b}")
             trial = dict(lib[i][2])
             trial[b] = lib[j][2][b]
-            polished = S.polish(trial)
+            polished = S.polish(trial, quick=True)
             sc, R_new = S.evaluate(polished)
             ok, dbic, z = S.admissible(sc, R_new, sc_cur, R_cur, k=2)
             entry.setdefault("pairs", []).append({"names": [a, b], "delta_bic_train": dbic,
@@ -804,7 +808,7 @@ def _displace_probes(S: _Search, current: dict, sc_cur: Score, R_cur: np.ndarray
 
 
 def _exchange(S: _Search, current: dict, sc_cur: Score, R_cur: np.ndarray, passes: int = 2):
-    """Undo a greedy pick: each chosen library effect is replaced by each of the three
+    """Undo a greedy pick: each chosen library effect is replaced by each of the two
     best-screening unchosen candidates (the rest refitted); the exchange is kept when the
     training BIC falls by more than the threshold and the held-out error does not rise."""
     swaps = []
@@ -815,12 +819,13 @@ def _exchange(S: _Search, current: dict, sc_cur: Score, R_cur: np.ndarray, passe
             pool = [c for c in S.candidates if c not in current]
             if not pool:
                 return current, sc_cur, R_cur, swaps
-            for _, cand, trial in S.screen_all(base, pool)[:S.n_polish]:
+            for _, cand, trial in S.screen_all(base, pool)[:2]:
                 S.say("exchanging", f"{name} -> {cand}")
-                polished = S.polish(trial)
+                polished = S.polish(trial, quick=True)
                 sc, R_new = S.evaluate(polished)
                 if sc.bic_train - sc_cur.bic_train < -S.bic and heldout_z(R_cur, R_new) > 0:
-                    current, sc_cur, R_cur = polished, sc, R_new
+                    current = S.polish(polished)
+                    sc_cur, R_cur = S.evaluate(current)
                     swaps.append([name, cand])
                     improved = True
                     break

@@ -337,7 +337,7 @@ def report_markdown(cal: Calibrator, figs: dict[str, str], src: Bundle) -> str:
           "well-screening other. `step_change` and `level_nonlinearity` are probes for structure "
           "outside the library; they are never reported as effects. Then the chosen effects "
           "are refitted without the probes and judged one by one (held-out contribution, "
-          "practical size, bounds, stability); only the confirmed are written.", ""]
+          "practical size, bounds, consistency across halves of the log); only the confirmed are written.", ""]
     for ent in d["selection"]:
         if isinstance(ent.get("round"), str):
             L.append(f"- {ent['round']}: {ent.get('swapped')}")

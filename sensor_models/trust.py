@@ -16,14 +16,20 @@ For every effect e of a fitted model (docs/calibration.md, "Trust per effect"):
   their statistics;
 * **bounds**: parameter elements at a physical bound where the data pull beyond it
   (the cost falls going out of bounds);
-* **stability**: when unexplained structure remains, the effect is refitted together
-  with a library-free model of that structure (held fixed, :func:`.diagnosis.structure_tests`);
-  if its prediction then moves by more than half its own size, it was absorbing structure
-  it does not model.
+* **consistency**: the model is refitted on each half of the training blocks (blocks
+  0, 3, 6, ... and 2, 5, 8, ...: both halves span the log); if e's prediction from one half
+  differs from the other's by more than twice the practical size (about the noise floor)
+  and more than 2 % of its own size, its parameters depend on which part of the log they
+  were fitted to -- a correct effect, fitted on thousands of readings either way, agrees
+  with itself far better than that -- so it
+  is absorbing part of a problem it does not describe (a wiring swap bent into gains). An
+  effect confined to a time window (``occlusion``) is exempt: a half may not see it. The
+  halves are fitted with the probes the search kept (structure outside the library that
+  they capture is then not held against a real effect).
 
-Verdict: ``confirmed`` (held-out z > the threshold, practical, no active bound, stable),
+Verdict: ``confirmed`` (held-out z > the threshold, practical, no active bound, consistent),
 ``rejected`` (not significant, or below the practical size) or ``partial`` (significant and
-practical but at a bound or unstable). Only confirmed effects are written.
+practical but at a bound or inconsistent). Only confirmed effects are written.
 """
 
 from __future__ import annotations
@@ -81,24 +87,41 @@ def uncertainty(info: dict | None, specs: dict, fitter: Fitter) -> dict[str, dic
     return out
 
 
+#: effects confined to a time window: a half of the training blocks may not see them
+WINDOWED = ("occlusion",)
+
+
+def _halves(fitter: Fitter) -> tuple[np.ndarray, np.ndarray]:
+    """Training rows of the even-numbered and the odd-numbered training blocks."""
+    from .diagnosis import segments
+
+    segs = segments(fitter.data.train)
+    a = [np.arange(s, e) for i, (s, e) in enumerate(segs) if i % 2 == 0]
+    b = [np.arange(s, e) for i, (s, e) in enumerate(segs) if i % 2 == 1]
+    if not a or not b:  # one training block: split it in two
+        tr = fitter.rows("train")
+        return tr[: len(tr) // 2], tr[len(tr) // 2:]
+    return np.concatenate(a), np.concatenate(b)
+
+
 def assess(fitter: Fitter, specs: dict[str, dict], *, info: dict | None, z_threshold: float,
-           min_size: float, structure: np.ndarray | None = None, progress=None) -> list[dict[str, Any]]:
-    """One entry per effect of ``specs`` (see module docstring). ``structure`` (T, K): the
-    library-free prediction of the unexplained residual, for the stability check."""
+           min_size: float, probes: dict[str, dict] | None = None,
+           progress=None) -> list[dict[str, Any]]:
+    """One entry per effect of ``specs`` (see module docstring). ``probes``: the probes the
+    search kept; the halves are fitted with them, so structure they capture (a light
+    switched on mid-log) does not make a real effect look inconsistent."""
     say = progress or (lambda *a: None)
     unc = uncertainty(info, specs, fitter)
     R_full = fitter.residual(specs, "test")
     rmse_full = float(np.sqrt(np.mean(R_full ** 2)))
     P_full = fitter.predict(specs)[:, fitter.cols]
+    halves = []
+    if specs:
+        say("checking effects", "consistency")
+        both = {**specs, **(probes or {})}
+        for rows in _halves(fitter):
+            halves.append(fitter.fit(both, list(both), rows=rows, max_nfev=25))
     out = []
-    stab_specs = None
-    if structure is not None and specs:
-        say("checking effects", "stability")
-        fitter.shift = structure
-        try:
-            stab_specs = fitter.fit(specs, list(specs), max_nfev=30)
-        finally:
-            fitter.shift = None
     for name in specs:
         say("checking effects", name)
         rest = {k: v for k, v in specs.items() if k != name}
@@ -107,17 +130,18 @@ def assess(fitter: Fitter, specs: dict[str, dict], *, info: dict | None, z_thres
         R_red = fitter.residual(refit, "test")
         rmse_red = float(np.sqrt(np.mean(R_red ** 2)))
         z = heldout_z(R_red, R_full)
-        stable, moved = True, 0.0
-        if stab_specs is not None:
-            alt = {**specs, name: stab_specs[name]}
-            moved = _channel_rms_max(P_full, fitter.predict(alt)[:, fitter.cols])
-            stable = moved <= 0.5 * max(size, 1e-300)
+        consistent, moved = True, None
+        if halves and name not in WINDOWED:
+            pa = fitter.predict({**specs, name: halves[0][name]})[:, fitter.cols]
+            pb = fitter.predict({**specs, name: halves[1][name]})[:, fitter.cols]
+            moved = _channel_rms_max(pa, pb)
+            consistent = moved <= max(0.02 * size, 2.0 * min_size)
         bounds = unc[name]["at_bound"]
         significant = z > z_threshold
         practical = size >= min_size
         if not significant or not practical:
             verdict = "rejected"
-        elif bounds or not stable:
+        elif bounds or not consistent:
             verdict = "partial"
         else:
             verdict = "confirmed"
@@ -129,17 +153,19 @@ def assess(fitter: Fitter, specs: dict[str, dict], *, info: dict | None, z_thres
             why.append(f"its largest change to a reading channel ({size:.3g} RMS) is below the "
                        f"practical size {min_size:.3g}")
         if bounds:
-            why.append("at a physical bound (" + "; ".join(bounds) + "): the data want more than "
-                       "the effect can physically be")
-        if not stable:
-            why.append(f"its prediction moves by {moved:.3g} (over half its size {size:.3g}) when "
-                       "the unexplained structure is modelled: it was absorbing structure it does "
-                       "not describe")
+            why.append("at a physical bound (" + "; ".join(bounds[:4]) +
+                       (f"; and {len(bounds) - 4} more" if len(bounds) > 4 else "") +
+                       "): the data want more than the effect can physically be")
+        if not consistent:
+            why.append(f"fitted on the two halves of the training blocks its predictions differ by "
+                       f"{moved:.3g} (its size is {size:.3g}): it is absorbing part of a problem it "
+                       "does not describe")
         out.append({"name": name, "verdict": verdict,
                     "heldout_contribution": {"rmse_without": rmse_red, "rmse_with": rmse_full,
                                              "rmse_drop": rmse_red - rmse_full, "z": z},
                     "size": {"rms_change_max": size, "min_practical": min_size},
                     "uncertainty": unc[name]["std_error"], "at_bound": bounds,
-                    "stability": None if stab_specs is None else {"moved": moved, "stable": stable},
+                    "consistency": None if moved is None else {"halves_differ": moved,
+                                                               "consistent": consistent},
                     "reason": "; ".join(why)})
     return out

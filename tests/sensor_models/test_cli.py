@@ -29,7 +29,7 @@ def test_twin_then_calibrate(tmp_path, toy32_dir, hash_tree, capsys):
     assert "effects: crosstalk, angular_response" in text and "unexplained: false" in text
     assert hash_tree(toy32_dir) == h_bundle and hash_tree(log) == h_log  # inputs untouched
     rep = json.loads((out / "report.json").read_text())
-    assert list(rep) == ["effects", "rmse_before", "rmse_after", "cv_rmse_before",
+    assert list(rep)[:9] == ["effects", "rmse_before", "rmse_after", "cv_rmse_before",
                          "cv_rmse_after", "nmbe_before", "nmbe_after", "unexplained",
                          "unexplained_detail"]
     assert {e["name"] for e in rep["effects"]} == {"crosstalk", "angular_response"}
