@@ -50,17 +50,26 @@ class Drift(Effect):
            "target 'fixture', acting on the light before transport) or per sensor channel "
            "(sensor drift: target 'sensor', acting on the reading). With h the hours since "
            "t_start (held at t_end after the log): linear f = 1 + r h, exponential "
-           "f = exp(r h); r is the initial fractional rate per hour in both.")
+           "f = exp(r h); r is the initial fractional rate per hour in both. Only the channels "
+           "with a non-zero rate are fitted (and counted by the parsimony criterion): the "
+           "screen keeps those whose rate is significant (|z| > 4), at most the 12 largest -- "
+           "a few devices ageing; the whole room changing alike is a gain or a transport "
+           "error, not this.")
     param_doc = {"target": "'fixture' (rates (N, 3)) or 'sensor' (rates (M, 3))",
                  "shape": "'linear' or 'exponential'", "t_start": "s", "t_end": "s",
-                 "rate_per_h": "fractional change per hour per channel (-0.1 = -10 %/h)"}
+                 "rate_per_h": "fractional change per hour per channel (-0.1 = -10 %/h); 0 = none"}
     bounds_doc = {"rate_per_h": "a change of at most 50 % over the log (-0.5 .. 0.5 / log length)"}
+    z_keep = 4.0
+    max_active = 12
 
     def stage_for(self, params):
         return "command" if params.get("target") == "fixture" else "reading"
 
     def _n(self, params, ctx):
         return ctx.N if params.get("target") == "fixture" else ctx.M
+
+    def _active(self, params) -> np.ndarray:
+        return np.flatnonzero(np.asarray(params["rate_per_h"], float).ravel() != 0.0)
 
     def identity(self, ctx):
         return {"target": "sensor", "shape": "linear", "t_start": ctx.t_start,
@@ -89,37 +98,44 @@ class Drift(Effect):
                 "rate_per_h": tolist(r)}
 
     def to_vector(self, params, ctx):
-        return np.asarray(params["rate_per_h"], float).ravel()
+        return np.asarray(params["rate_per_h"], float).ravel()[self._active(params)]
 
     def from_vector(self, v, params, ctx):
-        return {**params, "rate_per_h": np.asarray(v, float).reshape(-1, 3).tolist()}
+        r = np.asarray(params["rate_per_h"], float).ravel().copy()
+        act = self._active(params)
+        # a rate fitted to exactly 0 would drop out of the active set: keep it a hair off
+        r[act] = np.where(np.asarray(v, float) == 0.0, 1e-300, v)
+        return {**params, "rate_per_h": r.reshape(-1, 3).tolist()}
 
     def bounds(self, params, ctx):
-        n = 3 * self._n(params, ctx)
+        n = self._active(params).size
         span_h = max(float(params["t_end"]) - float(params["t_start"]), 1e-9) / 3600.0
         return np.full(n, -0.5 / span_h), np.full(n, 0.5 / span_h)
 
     def footprint(self, params, ctx):
+        act = self._active(params)
         if params.get("target") == "fixture":
-            return [None] * (3 * ctx.N)
-        return [np.array([i]) for i in range(3 * ctx.M)]
+            return [None] * act.size
+        return [np.array([i]) for i in act]
 
     def vector_names(self, params, ctx):
         kind = "u" if params.get("target") == "fixture" else "y"
-        return [ctx.channel_name(i, kind) for i in range(3 * self._n(params, ctx))]
+        return [ctx.channel_name(int(i), kind) for i in self._active(params)]
 
-    def factor(self, p, t) -> np.ndarray:
-        """(T, 3n) multiplicative factor."""
+    def factor(self, p, t) -> tuple[np.ndarray, np.ndarray]:
+        """(active columns, (T, n_active) multiplicative factor)."""
+        act = self._active(p)
         h = _hours(t, float(p["t_start"]), float(p["t_end"]))[:, None]
-        r = np.asarray(p["rate_per_h"], float).ravel()[None, :]
-        return np.exp(r * h) if p.get("shape") == "exponential" else 1.0 + r * h
+        r = np.asarray(p["rate_per_h"], float).ravel()[act][None, :]
+        return act, (np.exp(r * h) if p.get("shape") == "exponential" else 1.0 + r * h)
 
     def forward(self, X, p, t, ctx):
-        return X * self.factor(p, t)
-
-    def starts(self, ctx, Y):
-        return [{**self.identity(ctx), "target": tg, "rate_per_h": np.zeros(
-            (ctx.N if tg == "fixture" else ctx.M, 3)).tolist()} for tg in ("sensor", "fixture")]
+        act, f = self.factor(p, t)
+        if act.size == 0:
+            return X
+        X = X.copy()
+        X[:, act] = X[:, act] * f
+        return X
 
     def describe(self, params, ctx):
         r = np.asarray(params["rate_per_h"], float)
@@ -132,22 +148,34 @@ class Drift(Effect):
             f"{ids[i]} {100 * r[i].mean():+.3g} %/h ({100 * r[i].mean() * span_h:+.3g} % over the log)"
             for i in order))
 
+    def _keep(self, r: np.ndarray, z: np.ndarray) -> np.ndarray:
+        """The rates with |z| > z_keep, at most ``max_active`` of them (largest |z|); 0 elsewhere."""
+        ok = np.abs(z) > self.z_keep
+        if ok.sum() > self.max_active:
+            ok = np.zeros_like(ok)
+            ok[np.argsort(-np.abs(z))[:self.max_active]] = True
+        return np.where(ok, r, 0.0)
+
     def screen(self, fitter, current: dict, *, rows=None) -> dict | None:
-        """Least squares in the rates (the model is linear in them for small changes):
-        sensor target per channel, fixture target through the model's linear response."""
+        """Least squares in the rates (the model is linear in them for small changes),
+        sensor target per channel, fixture target through the model's linear response
+        (normal matrix (h x)^T (h x) o G^T G); rates kept where |z| > 4, then both shapes
+        refined from them. None when no rate is significant."""
         rws = fitter.rows("screen") if rows is None else rows
         R = fitter.residual(current, rows=rws)
         t = fitter.data.t[rws]
         ctx = fitter.ctx
         h = _hours(t, ctx.t_start, ctx.t_end)[:, None]
+        s2 = float((R ** 2).sum()) / max(R.size, 1)
         out = []
         # sensor: R_i ~ r_i h P_i (P the prediction before the additive terms)
         Pm = fitter.stage_output(current, "reading", rows=rws)[:, fitter.cols]
         X = h * Pm
         den = (X ** 2).sum(0)
         ri = np.where(den > 0, (X * R).sum(0) / np.maximum(den, 1e-300), 0.0)
+        zi = ri * np.sqrt(np.maximum(den, 0.0) / max(s2, 1e-300))
         rs = np.zeros(3 * ctx.M)
-        rs[fitter.cols] = ri
+        rs[fitter.cols] = self._keep(ri, zi)
         out.append({**self.identity(ctx), "target": "sensor", "rate_per_h": rs.reshape(-1, 3).tolist()})
         # fixture: R(t) ~ sum_c r_c h x_c(t) G[:, c]
         G = fitter.linear_response(current)[fitter.cols]          # (K, 3N)
@@ -155,19 +183,29 @@ class Drift(Effect):
         Xt = h * xc
         A = (Xt.T @ Xt) * (G.T @ G)
         b = np.einsum("tc,tc->c", Xt, R @ G)
+        A = A + 1e-9 * max(float(np.trace(A)) / max(len(A), 1), 1e-300) * np.eye(len(A))
         try:
-            rf = np.linalg.solve(A + 1e-9 * np.trace(A) / max(len(A), 1) * np.eye(len(A)), b)
+            rf = np.linalg.solve(A, b)
+            se = np.sqrt(np.maximum(np.diag(np.linalg.inv(A)), 0.0) * s2)
+            rf = self._keep(rf, rf / np.maximum(se, 1e-300))
         except np.linalg.LinAlgError:
             rf = np.zeros(3 * ctx.N)
         out.append({**self.identity(ctx), "target": "fixture", "rate_per_h": rf.reshape(-1, 3).tolist()})
         best, best_sse = None, math.inf
         for p in out:
+            act = self._active(p)
+            if act.size == 0:
+                continue
             lo, hi = self.bounds(p, ctx)
-            p["rate_per_h"] = np.clip(np.asarray(p["rate_per_h"]).ravel(), lo, hi).reshape(-1, 3).tolist()
+            r = np.asarray(p["rate_per_h"], float).ravel()
+            r[act] = np.clip(r[act], lo, hi)
+            p["rate_per_h"] = r.reshape(-1, 3).tolist()
             trial = {**current, self.name: p}
             sse = fitter.sse(trial, rows=rws)
             if sse < best_sse:
                 best, best_sse = trial, sse
+        if best is None:
+            return None
         # the shape: both, from the linear solution, a few iterations each
         shaped = []
         for shape in ("linear", "exponential"):
@@ -619,12 +657,14 @@ def scan_window(R: np.ndarray, P: np.ndarray, coarse: int = 120):
     S1 = np.r_[np.zeros((1, R.shape[1])), np.cumsum(R * P, axis=0)]
     S2 = np.r_[np.zeros((1, R.shape[1])), np.cumsum(P * P, axis=0)]
 
+    eps = 1e-12 * max(float(S2[-1].max()), 1e-300)
+
     def gains(a_idx, b_idx):
         a, b = np.meshgrid(a_idx, b_idx, indexing="ij")
         ok = b - a >= 2
         s1 = S1[b] - S1[a]
         s2 = S2[b] - S2[a]
-        g = np.where(s2 > 0, s1 ** 2 / np.maximum(s2, 1e-300), 0.0).sum(-1)
+        g = np.where(s2 > eps, s1 ** 2 / np.maximum(s2, eps), 0.0).sum(-1)
         g[~ok] = -np.inf
         g[(a == 0) & (b == T)] = -np.inf      # the whole log is a gain, not a window
         return g, a, b
@@ -643,7 +683,7 @@ def scan_window(R: np.ndarray, P: np.ndarray, coarse: int = 120):
     a1, b1 = int(a[i]), int(b[i])
     s1 = S1[b1] - S1[a1]
     s2 = S2[b1] - S2[a1]
-    f = 1.0 + np.where(s2 > 0, s1 / np.maximum(s2, 1e-300), 0.0)
+    f = 1.0 + np.where(s2 > eps, s1 / np.maximum(s2, eps), 0.0)
     return float(g[i]), a1, b1, f
 
 

@@ -11,10 +11,10 @@
   gradient from all of them (so the fit still converges to the least-squares optimum).
 * :func:`select_effects` is the search. Each round every candidate not yet in the model
   is screened (fitted alone on top of it, on a subsample of the training rows, or in closed
-  form where the effect has a ``screen``), the most promising are refitted jointly with
-  everything already chosen (while the residual is above the noise floor, every library
-  candidate that screens plausibly: one may need the others refitted with it to show),
-  and a candidate is kept only if it is supported on both
+  form where the effect has a ``screen``; while the residual is above the noise floor the
+  plausible ones are screened again with everything refitted, since a candidate may need
+  the others moved to show), the three most promising are refitted jointly with
+  everything already chosen, and a candidate is kept only if it is supported on both
   halves of the data: training BIC falls by more than ``bic_threshold`` *and* the held-out
   squared error falls significantly (one-sided z > ``z_threshold``). Among the admissible
   candidates the lowest training BIC wins. After each addition earlier terms the new one
@@ -43,6 +43,7 @@ from dataclasses import dataclass, field
 from typing import Any, Callable
 
 import numpy as np
+from scipy import sparse
 
 from . import registry
 from .base import Context, Effect
@@ -255,12 +256,12 @@ class Fitter:
         self.screen_iterations = 4   # Levenberg-Marquardt iterations per start when screening
         K = max(self.cols.size, 1)
         train = np.flatnonzero(data.train)
-        cap = screen_rows if screen_rows is not None else max(600, 400_000 // K)
+        cap = screen_rows if screen_rows is not None else max(600, 150_000 // K)
         screen = train if len(train) <= cap else train[np.unique(
             np.linspace(0, len(train) - 1, cap).round().astype(int))]
         self._rows = {"all": np.arange(len(data.t)), "train": train,
                       "test": np.flatnonzero(data.test), "screen": screen}
-        self.jac_rows = jac_rows if jac_rows is not None else max(300, 300_000 // K)
+        self.jac_rows = jac_rows if jac_rows is not None else max(200, 60_000 // K)
         self._x_cache: OrderedDict[str, np.ndarray] = OrderedDict()
         self._z_cache: OrderedDict[tuple, np.ndarray] = OrderedDict()
         self._base: dict[tuple, tuple[str, np.ndarray]] = {}   # (tr_key, rows) -> (x_key, Z)
@@ -278,11 +279,20 @@ class Fitter:
         return SensorModel(self.ctx, [{"name": n, "params": p} for n, p in specs.items()
                                       if n not in PROBES], checked=True)
 
-    def _command(self, m: SensorModel) -> tuple[str, np.ndarray]:
-        key = _key([[e.name, p] for e, p in m.stage("command")])
+    def _command(self, m: SensorModel, rows=None) -> tuple[str, np.ndarray]:
+        """The fixture light on every row (cached), or, when no command-path effect has
+        state (a lag, heating), only on ``rows`` (a named row set, cached too)."""
+        cmd = m.stage("command")
+        stateless = not any(e.stateful for e, _ in cmd)
+        rk = (self._rows_key(rows) if rows is not None and stateless else None) or "all"
+        key = _key([[e.name, p] for e, p in cmd]) + ("" if rk == "all" else f"@{rk}")
         x = self._x_cache.get(key)
         if x is None:
-            x = m.command(self.data.U, self.data.t)
+            if rk == "all":
+                x = m.command(self.data.U, self.data.t)
+            else:
+                r = self.rows(rows)
+                x = m.command(self.data.U[r], self.data.t[r])
             self._x_cache[key] = x
             if len(self._x_cache) > 6:
                 self._x_cache.popitem(last=False)
@@ -302,7 +312,8 @@ class Fitter:
 
     def transported(self, m: SensorModel, rows) -> np.ndarray:
         """z = x C_s^T on ``rows`` (cached; a change to a few light columns updates it)."""
-        xk, x = self._command(m)
+        xk, x = self._command(m, rows)
+        on_rows = "@" in xk
         tk, C = self._transport(m)
         rk = self._rows_key(rows)
         key = (xk, tk, rk)
@@ -310,11 +321,12 @@ class Fitter:
             self._z_cache.move_to_end(key)
             return self._z_cache[key]
         r = self.rows(rows)
-        xr = x[r]
+        xr = x if on_rows else x[r]
         base = self._base.get((tk, rk)) if rk is not None else None
         Z = None
         if base is not None and base[0] in self._x_cache:
-            xb = self._x_cache[base[0]][r]
+            xb = self._x_cache[base[0]]
+            xb = xb if "@" in base[0] else xb[r]
             diff = np.flatnonzero(np.any(xr != xb, axis=0))
             if diff.size <= max(1, xr.shape[1] // 4):
                 Z = base[1] + (xr[:, diff] - xb[:, diff]) @ C[:, diff].T
@@ -333,7 +345,8 @@ class Fitter:
         "reading" (T, 3M) sensor light before the additive terms, on ``rows``."""
         m = self.model(specs)
         if stage == "command":
-            return self._command(m)[1][self.rows(rows)]
+            xk, x = self._command(m, rows)
+            return x if "@" in xk else x[self.rows(rows)]
         Z = self.transported(m, rows)
         if stage == "transport":
             return Z
@@ -467,13 +480,23 @@ class Fitter:
 
 def _normal_equations(resid, x, r0, hi, groups, col_entries, jac_rows):
     """J^T J (from at most ``jac_rows`` rows) and J^T r (all rows) by grouped forward
-    differences; each parameter's derivative is kept only on its footprint channels."""
+    differences; each parameter's derivative is kept only on its footprint channels, and
+    J^T J is formed as a sparse product (dense when the footprints overlap, on at most
+    2e7 / (K p) rows)."""
     n, K = r0.shape
     p = x.size
-    sub = np.arange(n) if n <= jac_rows else np.unique(np.linspace(0, n - 1, jac_rows).round().astype(int))
+    nnz_per_row = sum(len(c) for c in col_entries)
+    dense = nnz_per_row > 0.3 * K * p
+    cap = jac_rows if not dense else max(50, min(jac_rows, int(2e7 // max(K * p, 1))))
+    sub = np.arange(n) if n <= cap else np.unique(np.linspace(0, n - 1, cap).round().astype(int))
     scale = n / len(sub)
     g = np.zeros(p)
-    V: list[np.ndarray | None] = [None] * p
+    ns = len(sub)
+    if dense:
+        J = np.zeros((ns, K, p))
+    else:
+        vals, rows_i, cols_i = [], [], []
+        base = (np.arange(ns) * K)[:, None]
     for grp in groups:
         h = 1e-6 * np.maximum(1.0, np.abs(x[grp]))
         h = np.where(x[grp] + h > hi[grp], -h, h)
@@ -484,32 +507,21 @@ def _normal_equations(resid, x, r0, hi, groups, col_entries, jac_rows):
             ch = col_entries[e]
             v = d[:, ch] / he
             g[e] = float(np.einsum("ij,ij->", v, r0[:, ch]))
-            V[e] = v[sub]
-    # per channel: the parameters touching it, then A = sum_k J_k^T J_k
-    touch: list[list[int]] = [[] for _ in range(K)]
-    slot: dict[tuple[int, int], int] = {}
-    for e, ch in enumerate(col_entries):
-        for j, k in enumerate(ch.tolist()):
-            slot[(e, k)] = j
-            touch[k].append(e)
-    A = np.zeros((p, p))
-    dense = sum(len(tk) for tk in touch) > 0.5 * K * p and p <= 400
+            if dense:
+                J[:, ch, e] = v[sub]
+            else:
+                vals.append(v[sub].ravel())
+                rows_i.append((base + ch[None, :]).ravel())
+                cols_i.append(np.full(ns * ch.size, e))
     if dense:
-        J = np.zeros((len(sub), K, p))
-        for e, ch in enumerate(col_entries):
-            J[:, ch, e] = V[e]
         J = J.reshape(-1, p)
         A = J.T @ J
+    elif vals:
+        Js = sparse.csc_matrix((np.concatenate(vals), (np.concatenate(rows_i), np.concatenate(cols_i))),
+                               shape=(ns * K, p))
+        A = (Js.T @ Js).toarray()
     else:
-        by_set: dict[tuple[int, ...], list[int]] = {}
-        for k, tk in enumerate(touch):
-            if tk:
-                by_set.setdefault(tuple(tk), []).append(k)
-        for tk, ks in by_set.items():
-            Jk = np.stack([np.stack([V[e][:, slot[(e, k)]] for e in tk], axis=1) for k in ks])  # (|ks|, s, |tk|)
-            Ak = np.einsum("kse,ksf->ef", Jk, Jk)
-            idx = np.asarray(tk)
-            A[np.ix_(idx, idx)] += Ak
+        A = np.zeros((p, p))
     return A * scale, g
 
 
@@ -662,10 +674,25 @@ class _Search:
         out.sort(key=lambda x: x[0])
         return out
 
+    def rescreen_jointly(self, current, screened):
+        """[(delta BIC on the screening rows, name, trial)] with every effect of each trial
+        refitted (eight iterations), for candidates that only show with the others moved."""
+        sse0, n = self.f.score_rows(current, "screen")
+        p0 = self.f.n_params(current)
+        out = []
+        for _, name, trial in screened:
+            self.say("screening jointly", name)
+            j = self.f.fit(trial, list(trial), rows="screen", max_nfev=8)
+            sse, _ = self.f.score_rows(j, "screen")
+            out.append((n * math.log(max(sse, 1e-300) / max(sse0, 1e-300))
+                        + (self.f.n_params(j) - p0) * math.log(max(n, 2)), name, j))
+        return out
+
     def polish(self, trial, *, quick: bool = False):
-        """Refit every effect of ``trial`` jointly (``quick``: 15 iterations, enough to
-        judge admission; the chosen candidate is then refitted in full)."""
-        specs = self.f.fit(trial, list(trial), max_nfev=15 if quick else 60)
+        """Refit every effect of ``trial`` jointly (``quick``: 10 iterations from the
+        screened start, enough to judge admission; the chosen candidate is then refitted in
+        full)."""
+        specs = self.f.fit(trial, list(trial), max_nfev=10 if quick else 60)
         for n in list(specs):
             if n == "occlusion":  # window edges: re-scanned on the training rows after the fit
                 specs = registry.effect(n).relocate(self.f, specs, "train")
@@ -699,13 +726,19 @@ def select_effects(fitter: Fitter, candidates: list[str], *,
                                  "rmse_test": sc_cur.rmse_test,
                                  "screened": [{"name": n, "delta_bic_screen": d} for d, n, _ in screened]}
         best = None
-        plausible = [s for s in screened if s[0] < -bic_threshold] or screened[:1]
-        chosen = plausible[:n_polish]
+        plausible = [s for s in screened if s[0] < -bic_threshold]
+        if not plausible and S.at_floor(current):   # nothing left that a candidate could explain
+            entry["chosen"] = None
+            log.append(entry)
+            break
+        plausible = plausible or screened[:1]
         if len(plausible) > n_polish and current and not S.at_floor(current):
             # far from the floor, a candidate may need the others refitted with it to show:
-            # every plausible library candidate is refitted jointly (up to 8)
-            extra = [s for s in plausible[n_polish:] if s[1] not in PROBES]
-            chosen = chosen + extra[:max(0, 8 - len(chosen))]
+            # the plausible ones (up to 8) are screened again with everything refitted
+            plausible = sorted(S.rescreen_jointly(current, plausible[:8]) + plausible[8:],
+                               key=lambda x: x[0])
+            entry["rescreened_jointly"] = [{"name": n, "delta_bic_screen": d} for d, n, _ in plausible[:8]]
+        chosen = plausible[:n_polish]
         for _, name, trial in chosen:
             S.say("fitting", name)
             polished = S.polish(trial, quick=True)
