@@ -205,6 +205,15 @@ class Effect:
         """A name per element of the parameter vector (reports: uncertainty, bounds)."""
         return [f"{self.name}[{i}]" for i in range(self.to_vector(params, ctx).size)]
 
+    def tidy(self, params: dict, ctx: Context) -> dict:
+        """The canonical form of fitted parameters (a fault stuck at no light is dead)."""
+        return params
+
+    def parts(self, params: dict, ctx: Context) -> list[tuple[str, dict]]:
+        """For an effect made of separate parts (several faults, windows, drifting
+        devices): [(label, params without that part)], so each part is judged on its own."""
+        return []
+
     # -- report --
     def describe(self, params: dict, ctx: Context) -> str:
         """One line for report.md and the terminal."""

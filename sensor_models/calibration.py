@@ -280,6 +280,12 @@ class Calibrator:
         written, info = self._refit(fitter, lib)
         floor = self._floor(fitter, written, lg)
         min_size = trust.min_practical_size(floor.sigma, Yobs)
+        for _ in range(4):  # parts of multi-part effects too small to matter
+            written2, dropped = trust.prune_parts(fitter, written, min_size)
+            if not dropped:
+                break
+            notes += [f"part dropped: {d}" for d in dropped]
+            written, info = self._refit(fitter, written2)
         for rnd in range(3):
             if not written:
                 break
@@ -426,10 +432,17 @@ class Calibrator:
         return self
 
     def _refit(self, fitter: Fitter, specs: dict) -> tuple[dict, dict | None]:
+        """Refit ``specs`` jointly; a time window's edges are located on all rows (an edge
+        inside a held-out block can be seen nowhere else; they are the only thing the
+        held-out rows are used for), then the factors refitted on the training rows."""
         if not specs:
             return {}, None
         self._say("refitting", ", ".join(specs))
-        out, info = fitter.fit(specs, list(specs), with_cov=True)
+        out = fitter.fit(specs, list(specs))
+        for n in list(out):
+            if hasattr(registry.effect(n), "relocate"):
+                out = registry.effect(n).relocate(fitter, out, "all")
+        out, info = fitter.fit(out, list(out), with_cov=True)
         return out, info
 
     def _floor(self, fitter: Fitter, specs: dict, lg: MeasurementLog) -> NZ.NoiseFloor:

@@ -148,6 +148,16 @@ class Drift(Effect):
             f"{ids[i]} {100 * r[i].mean():+.3g} %/h ({100 * r[i].mean() * span_h:+.3g} % over the log)"
             for i in order))
 
+    def parts(self, params, ctx):
+        r = np.asarray(params["rate_per_h"], float)
+        ids = ctx.fixture_ids if params.get("target") == "fixture" else ctx.sensor_ids
+        out = []
+        for i in np.flatnonzero(np.any(r != 0, axis=1)):
+            rr = r.copy()
+            rr[i] = 0.0
+            out.append((ids[i], {**params, "rate_per_h": rr.tolist()}))
+        return out
+
     def _keep(self, r: np.ndarray, z: np.ndarray) -> np.ndarray:
         """The rates with |z| > z_keep, at most ``max_active`` of them (largest |z|); 0 elsewhere."""
         ok = np.abs(z) > self.z_keep
@@ -267,6 +277,17 @@ class ChannelFault(Effect):
 
     def _col(self, f, ctx):
         return 3 * ctx.fixture_ids.index(f["fixture"]) + CHANNELS.index(f["channel"])
+
+    def tidy(self, params, ctx):
+        """A channel stuck or capped below 1 % of full light is dead."""
+        return {"faults": [{k: v for k, v in f.items() if k != "level"} | {"mode": "dead"}
+                           if f["mode"] != "dead" and float(f["level"]) < 0.01 else f
+                           for f in params["faults"]]}
+
+    def parts(self, params, ctx):
+        fs = params["faults"]
+        return [(f"u.{f['fixture']}.{f['channel']}", {"faults": fs[:i] + fs[i + 1:]})
+                for i, f in enumerate(fs)] if len(fs) > 1 else []
 
     def to_vector(self, params, ctx):
         return np.array([float(f["level"]) for f in params["faults"] if f["mode"] != "dead"])
@@ -550,6 +571,11 @@ class Occlusion(Effect):
             f = arr(w, "factor", (3,), self.name)
             out.append({"sensor": ctx.sensor_ids[m], "t_on": a, "t_off": b, "factor": tolist(f)})
         return {"windows": out}
+
+    def parts(self, params, ctx):
+        ws = params["windows"]
+        return [(f"{w['sensor']} {w['t_on']:.4g}-{w['t_off']:.4g} s", {"windows": ws[:i] + ws[i + 1:]})
+                for i, w in enumerate(ws)] if len(ws) > 1 else []
 
     def to_vector(self, params, ctx):
         return np.array([x for w in params["windows"] for x in w["factor"]], float)

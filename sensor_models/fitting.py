@@ -454,6 +454,12 @@ class Fitter:
 
         x, cost, A = levenberg_marquardt(resid, normal_equations, x0, lo, hi, max_iter=max_nfev)
         out = unpack(x)
+        tidy = {n: effect(n).tidy(out[n], ctx) for n in free}
+        if any(tidy[n] != out[n] for n in free):  # a discrete setting changed: refit once more
+            out.update(tidy)
+            if with_cov:
+                return self.fit(out, free, rows=rows, max_nfev=max_nfev, with_cov=True)
+            return out
         if not with_cov:
             return out
         r0 = resid(x)

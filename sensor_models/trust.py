@@ -104,6 +104,23 @@ def _halves(fitter: Fitter) -> tuple[np.ndarray, np.ndarray]:
     return np.concatenate(a), np.concatenate(b)
 
 
+def prune_parts(fitter: Fitter, specs: dict[str, dict], min_size: float) -> tuple[dict, list[str]]:
+    """Drop the parts of multi-part effects (a second fault, window or drifting device)
+    whose own change to the readings is below the practical size; (specs, dropped labels)."""
+    P = fitter.predict(specs)[:, fitter.cols]
+    dropped = []
+    out = dict(specs)
+    for name, p in specs.items():
+        for label, without in effect(name).parts(p, fitter.ctx):
+            size = _channel_rms_max(P, fitter.predict({**out, name: without})[:, fitter.cols])
+            if size < min_size:
+                out[name] = without
+                dropped.append(f"{name} {label} (its change {size:.3g} is below the practical "
+                               f"size {min_size:.3g})")
+                break  # one part at a time: the parts left are judged again
+    return out, dropped
+
+
 def assess(fitter: Fitter, specs: dict[str, dict], *, info: dict | None, z_threshold: float,
            min_size: float, probes: dict[str, dict] | None = None,
            progress=None) -> list[dict[str, Any]]:

@@ -120,7 +120,8 @@ def _only(cal, name):
     names = [e["name"] for e in cal.effects_]
     assert names == [name], (names, cal.report_["effects_not_written"], cal.diagnostics_["selection"])
     assert cal.report_["unexplained"] is False, cal.report_["unexplained_detail"]
-    assert cal.report_["rmse_after"] <= 1.1 * SIGMA
+    floor = cal.report_["noise_floor"]["sigma"]
+    assert cal.report_["rmse_after"] <= 1.1 * floor and floor <= 1.1 * SIGMA or name == "quantization"
     assert cal.report_["effects"][0]["verdict"] == "confirmed"
     return cal.effects_[0]["params"]
 
@@ -211,7 +212,11 @@ def test_quantization_step_exact(toy32, twin_log):
     _, lg, cal = _fit(toy32, twin_log, ["quantization"], 14, params={"quantization": {"step": q}})
     got = _only(cal, "quantization")
     assert got["step"] == pytest.approx(q, rel=1e-9) and abs(got["origin"]) < 1e-9
-    assert cal.report_["noise_floor"]["quantization_step"] == pytest.approx(q, rel=1e-9)
+    nf = cal.report_["noise_floor"]
+    assert nf["quantization_step"] == pytest.approx(q, rel=1e-9)
+    # the floor holds the ADC's rounding: sigma^2 + q^2 / 12
+    assert nf["sigma"] == pytest.approx(math.sqrt(SIGMA ** 2 + q ** 2 / 12), rel=0.1)
+    assert cal.report_["rmse_after"] <= 1.1 * nf["sigma"]
 
 
 def test_faults_with_library_effects_still_exact(toy32, twin_log):
