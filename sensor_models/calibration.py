@@ -347,15 +347,17 @@ class Calibrator:
                     params = PROBES["step_change"].screen(fitter, written, rows="all")["step_change"]
                 located.append({"name": pr["name"], "params": params, "share": share})
         tests, sequence = D.explain_sequence(fitter, written, threshold=self.structure_threshold,
-                                             z_min=F.Z_STRUCTURE)
+                                             z_min=F.Z_STRUCTURE, min_size=min_size)
         excess = None
-        if ratio is not None and ratio > self.excess_threshold:
+        rmse_w = float(np.sqrt(np.mean(R_all[test] ** 2)))
+        if ratio is not None and ratio > self.excess_threshold and rmse_w >= min_size:
             per = (R_all[test] ** 2).mean(0) / np.maximum(floor.sd(P_all[test]) ** 2, 1e-300).mean(0)
             excess = {"ratio": ratio, "per_channel": (per - 1.0).tolist()}
         found = F.locate(fitter, located, sequence, ctx, excess=excess,
                          untried=frozenset(registry.library()) - set(candidates))
         unexplained = bool(found)
-        detail = self._detail(found, written, floor, ratio, rmse1 if written else rmse0, bundle_reason)
+        detail = self._detail(found, written, floor, ratio, rmse1 if written else rmse0, bundle_reason,
+                              min_size)
 
         effects = [{"name": n, "params": p} for n, p in written.items()]
         if quant is not None:
@@ -449,7 +451,7 @@ class Calibrator:
         P = fitter.predict(specs)[:, fitter.cols]
         return NZ.estimate(fitter.Yobs - P, P, lg.U, lg.t, fitter.Yobs, held_out=fitter.data.test)
 
-    def _detail(self, found, written, floor, ratio, rmse, bundle_reason) -> str:
+    def _detail(self, found, written, floor, ratio, rmse, bundle_reason, min_size) -> str:
         if floor.known:
             stat = (f"held-out residual RMS {rmse:.4g}; standardised {ratio:.2f} x the noise floor "
                     f"{floor.sigma:.3g} (estimated from {floor.method.replace('_', ' ')})")
@@ -460,6 +462,10 @@ class Calibrator:
         if found:
             return ("Structured residual not explained by the effect library: "
                     + F.summary_words(found) + f". ({stat}.)" + tail)
+        if floor.known and ratio is not None and ratio > self.excess_threshold:
+            return (f"None of practical size: what is left is above the sensor noise but below "
+                    f"the practical size {min_size:.3g} of this log ({stat}; no structure of that "
+                    "size is predictable on the held-out rows)." + tail)
         if floor.known:
             return (f"None: the residual is consistent with sensor noise ({stat}; no generic "
                     "structure model predicts the held-out residual)." + tail)

@@ -96,6 +96,9 @@ def verdict_line(report: dict) -> str:
         more = len(report["unexplained_findings"]) - 2
         return (f"unexplained: true -- {words}" + (f"; and {more} more" if more > 0 else "")
                 + " (report.md says where)")
+    if nf["sigma"] and report["unexplained_detail"].startswith("None of practical size"):
+        return (f"unexplained: false -- what is left ({nf['rmse_over_noise_floor']:.2f} x the noise "
+                f"floor) is below the practical size {report['min_practical_size']:.3g}")
     if nf["sigma"]:
         return (f"unexplained: false -- the residual is at the sensor noise floor (held-out RMS "
                 f"{report['rmse_after']:.4g}, {nf['rmse_over_noise_floor']:.2f} x the floor "

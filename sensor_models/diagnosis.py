@@ -396,12 +396,13 @@ def structure_tests(fitter: Fitter, specs: dict[str, dict], *, with_predictions:
 
 
 def explain_sequence(fitter: Fitter, specs: dict[str, dict], *, threshold: float,
-                     z_min: float, most: int = 4):
+                     z_min: float, min_size: float = 0.0, most: int = 4):
     """Explain the residual of ``specs`` away one structure at a time: run every test, take
-    the one that explains most (share >= ``threshold``, z > ``z_min``), subtract what it
-    predicts, and test again on what is left (at most ``most`` times). Returns the tests of
-    the first pass (the final residual's) and [(kind, test, share of the original held-out
-    residual)] in the order found."""
+    the one that explains most (share >= ``threshold``, z > ``z_min``, and what it predicts
+    at least ``min_size`` RMS on some reading channel: smaller structure changes no
+    decision), subtract what it predicts, and test again on what is left (at most ``most``
+    times). Returns the tests of the first pass (the final residual's) and [(kind, test,
+    share of the original held-out residual)] in the order found."""
     sse0 = max(float((fitter.residual(specs, "test") ** 2).sum()), 1e-300)
     first, found = None, []
     shift = np.zeros_like(fitter.Yobs)
@@ -411,7 +412,8 @@ def explain_sequence(fitter: Fitter, specs: dict[str, dict], *, threshold: float
             tests, preds = structure_tests(fitter, specs, with_predictions=True)
             if first is None:
                 first = tests
-            sig = {k: v for k, v in tests.items() if v["explained"] >= threshold and v["z"] > z_min}
+            sig = {k: v for k, v in tests.items() if v["explained"] >= threshold and v["z"] > z_min
+                   and float(np.sqrt(np.mean(preds[k] ** 2, axis=0)).max()) >= min_size}
             if not sig:
                 break
             best = max(sig, key=lambda k: sig[k]["explained"])

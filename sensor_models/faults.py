@@ -649,6 +649,12 @@ class Occlusion(Effect):
             base = trial
         return base if wins else None
 
+    def where(self, params, ctx, t) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Per window: (its sensor's 3 reading channels, the rows inside it)."""
+        t = np.asarray(t, float)
+        return [(3 * ctx.sensor_ids.index(w["sensor"]) + np.arange(3),
+                 (t >= float(w["t_on"])) & (t < float(w["t_off"]))) for w in params["windows"]]
+
     def relocate(self, fitter, specs: dict, rows) -> dict:
         """Re-locate each window's edges on ``rows`` (all rows: the report's times), others fixed."""
         p = specs[self.name]

@@ -23,9 +23,12 @@ For every effect e of a fitted model (docs/calibration.md, "Trust per effect"):
   were fitted to -- a correct effect, fitted on thousands of readings either way, agrees
   with itself far better than that -- so it
   is absorbing part of a problem it does not describe (a wiring swap bent into gains). An
-  effect confined to a time window (``occlusion``) is exempt: a half may not see it. The
-  halves are fitted with the probes the search kept (structure outside the library that
-  they capture is then not held against a real effect).
+  effect confined to a time window (``occlusion``) is judged where it acts instead (a half
+  may not see it): the residual inside its window on its sensor must be no larger than
+  1.5 x that sensor's residual outside the window (and the noise floor) -- a gain window
+  fitted to a flickering light leaves the flicker inside it. The halves are fitted with
+  the probes the search kept (structure outside the library that they capture is then not
+  held against a real effect).
 
 Verdict: ``confirmed`` (held-out z > the threshold, practical, no active bound, consistent),
 ``rejected`` (not significant, or below the practical size) or ``partial`` (significant and
@@ -148,7 +151,18 @@ def assess(fitter: Fitter, specs: dict[str, dict], *, info: dict | None, z_thres
         rmse_red = float(np.sqrt(np.mean(R_red ** 2)))
         z = heldout_z(R_red, R_full)
         consistent, moved = True, None
-        if halves and name not in WINDOWED:
+        if name in WINDOWED and hasattr(effect(name), "where"):
+            R_all = fitter.residual(specs)
+            for chans, on in effect(name).where(specs[name], fitter.ctx, fitter.data.t):
+                k = fitter.pos[chans]
+                k = k[k >= 0]
+                if k.size == 0 or on.sum() < 3 or (~on).sum() < 3:
+                    continue
+                inside = float(np.sqrt(np.mean(R_all[on][:, k] ** 2)))
+                outside = float(np.sqrt(np.mean(R_all[~on][:, k] ** 2)))
+                if inside > 1.5 * max(outside, min_size):
+                    consistent, moved = False, inside
+        elif halves:
             pa = fitter.predict({**specs, name: halves[0][name]})[:, fitter.cols]
             pb = fitter.predict({**specs, name: halves[1][name]})[:, fitter.cols]
             moved = _channel_rms_max(pa, pb)
@@ -173,7 +187,10 @@ def assess(fitter: Fitter, specs: dict[str, dict], *, info: dict | None, z_thres
             why.append("at a physical bound (" + "; ".join(bounds[:4]) +
                        (f"; and {len(bounds) - 4} more" if len(bounds) > 4 else "") +
                        "): the data want more than the effect can physically be")
-        if not consistent:
+        if not consistent and name in WINDOWED:
+            why.append(f"the residual inside its window ({moved:.3g} RMS) is well above that "
+                       "sensor's outside it: it explains only part of what happens there")
+        elif not consistent:
             why.append(f"fitted on the two halves of the training blocks its predictions differ by "
                        f"{moved:.3g} (its size is {size:.3g}): it is absorbing part of a problem it "
                        "does not describe")

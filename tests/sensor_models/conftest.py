@@ -25,6 +25,17 @@ def toy43():
 
 
 @pytest.fixture(scope="session")
+def office():
+    """The documented example's room: a 6 x 4 x 2.8 m office (office.py)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("office_room", Path(__file__).with_name("office.py"))
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod.office_bundle()
+
+
+@pytest.fixture(scope="session")
 def toy32_dir(tmp_path_factory, toy32):
     d = tmp_path_factory.mktemp("bundles") / "toy32"
     save_bundle(toy32, d)
