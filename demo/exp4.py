@@ -31,7 +31,7 @@ import numpy as np
 from ..bundle import Bundle, sensor_of_fixture
 from ..controller.loop import LinearPlant
 from ..scenario import testbed as tb
-from ..sensor_models.calibration import calibrate
+from ..sensor_models.calibration import Calibrator
 from ..sensor_models.twin import LogPlan, make_twin
 from . import experiments as X
 from . import pipeline
@@ -57,7 +57,8 @@ def run_exp4(bundle: Bundle, out_dir: Path, *, source: str, note: str,
     log_path, truth_path = twin.write_log(cal_dir / "measured.csv")
     progress("  exp4: calibrating on the log (lightloop calibrate)")
     tc = time.perf_counter()
-    result = calibrate(bundle, Path(log_path), cal_dir)
+    result = Calibrator().fit(bundle, Path(log_path))
+    result.write(cal_dir)
     report = json.loads((cal_dir / "report.json").read_text())
     progress(f"  exp4: calibration found {[e['name'] for e in report.get('effects', [])]} "
              f"in {time.perf_counter() - tc:.1f} s; held-out RMSE {report.get('rmse_before'):.4g} "

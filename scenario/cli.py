@@ -16,7 +16,8 @@ import sys
 
 from ..bundle import load_bundle
 from ..sensor_models.cli import effect_names, load_params
-from ..sensor_models.effects import EffectError
+from ..sensor_models.base import EffectError
+from ..sensor_models.registry import library, twin_only
 from ..sensor_models.twin import LogPlan, make_twin
 from .spec import load_scenario, run_scenario, write_outputs
 from .testbed import Exp4
@@ -49,13 +50,16 @@ def add_commands(subparsers) -> None:
                     "effects plus noise, and the hidden truth in <out>.truth.json.")
     p.add_argument("bundle", help="bundle directory")
     p.add_argument("--effects", default="",
-                   help="comma-separated effects, e.g. crosstalk,angular_response (library: gain, "
-                        "offset, crosstalk, angular_response, dimming_curve, thermal_droop, "
-                        "saturation, latency, ambient; twin-only: light_leak, sensor_power)")
+                   help="comma-separated effects, e.g. crosstalk,angular_response (library: "
+                        + ", ".join(library()) + "; twin-only: " + ", ".join(twin_only())
+                        + "; docs/sensor_models.md)")
     p.add_argument("--seed", type=int, default=0, help="seed for hidden parameters, schedule, noise")
     p.add_argument("--out", required=True, help="output CSV (e.g. measured.csv)")
     p.add_argument("--noise", type=float, default=0.003,
                    help="sensor noise std in normalised reading units (default 0.003)")
+    p.add_argument("--noise-rel", type=float, default=0.0, metavar="F",
+                   help="noise that grows with the reading: std += F x the noise-free reading "
+                        "(default 0)")
     p.add_argument("--params", default=None,
                    help="effect parameters as JSON {name: params} or @file.json; effects without "
                         "given parameters get random ones from the seed")
@@ -111,14 +115,16 @@ def _twin(args) -> int:
     names = effect_names(args.effects, allow_twin_only=True)
     if not math.isfinite(args.noise) or args.noise < 0:
         raise EffectError(f"--noise must be a number >= 0, got {args.noise}")
+    if not math.isfinite(args.noise_rel) or args.noise_rel < 0:
+        raise EffectError(f"--noise-rel must be a number >= 0, got {args.noise_rel}")
     if not math.isfinite(args.dt) or args.dt <= 0 or args.hold < 1 or args.random_steps < 0:
         raise EffectError("--dt must be > 0, --hold >= 1, --random-steps >= 0")
     plan = LogPlan(dt=args.dt, hold=args.hold, n_random=args.random_steps,
                    closed_loop=None if args.no_controller else Exp4())
-    tw = make_twin(b, names, args.seed, noise_std=args.noise, params=load_params(args.params),
-                   plan=plan)
+    tw = make_twin(b, names, args.seed, noise_std=args.noise, noise_rel=args.noise_rel,
+                   params=load_params(args.params), plan=plan)
     log, side = tw.write_log(args.out, units=args.units)
     print(f"wrote {log} ({len(tw.history['t'])} rows) and {side}")
     print("hidden effects: " + (", ".join(e["name"] for e in tw.truth["effects"]) or "none")
-          + f"; noise std {args.noise}")
+          + f"; noise std {args.noise}" + (f" + {args.noise_rel} x reading" if args.noise_rel else ""))
     return 0

@@ -463,14 +463,14 @@ class Calibrator:
             return ("Structured residual not explained by the effect library: "
                     + F.summary_words(found) + f". ({stat}.)" + tail)
         if floor.known and ratio is not None and ratio > self.excess_threshold:
-            return (f"None of practical size: what is left is above the sensor noise but below "
-                    f"the practical size {min_size:.3g} of this log ({stat}; no structure of that "
-                    "size is predictable on the held-out rows)." + tail)
+            return (f"None: what is left is above the sensor noise but below the practical size "
+                    f"{min_size:.3g} of this log ({stat}; no structure of that size is "
+                    "predictable on the held-out rows)." + tail)
         if floor.known:
             return (f"None: the residual is consistent with sensor noise ({stat}; no generic "
                     "structure model predicts the held-out residual)." + tail)
-        return ("None found: no generic structure model predicts the held-out residual, but "
-                f"whether what is left is sensor noise is not known ({stat})." + tail)
+        return ("None: no generic structure model predicts the held-out residual, but whether "
+                f"what is left is sensor noise is not known ({stat})." + tail)
 
     # -- use --
     def _check_fitted(self) -> None:

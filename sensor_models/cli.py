@@ -96,7 +96,7 @@ def verdict_line(report: dict) -> str:
         more = len(report["unexplained_findings"]) - 2
         return (f"unexplained: true -- {words}" + (f"; and {more} more" if more > 0 else "")
                 + " (report.md says where)")
-    if nf["sigma"] and report["unexplained_detail"].startswith("None of practical size"):
+    if nf["sigma"] and "below the practical size" in report["unexplained_detail"]:
         return (f"unexplained: false -- what is left ({nf['rmse_over_noise_floor']:.2f} x the noise "
                 f"floor) is below the practical size {report['min_practical_size']:.3g}")
     if nf["sigma"]:

@@ -154,3 +154,88 @@ def test_calibrate_option_errors_name_the_option(tmp_path, toy32_dir, capsys):
     diag = json.loads((tmp_path / "d" / "diagnostics.json").read_text())
     assert diag["split"]["n_blocks"] < 5000
     assert any("5000 time blocks asked for" in n for n in diag["notes"])
+
+
+def test_calibrate_progress_on_a_terminal_and_silence_with_quiet(tmp_path, toy32_dir, capsys, monkeypatch):
+    import sys
+
+    log = tmp_path / "m.csv"
+    assert main(["twin", str(toy32_dir), "--effects", "gain", "--no-controller",
+                 "--random-steps", "20", "--out", str(log)]) == 0
+    capsys.readouterr()
+    monkeypatch.setattr(sys.stderr, "isatty", lambda: True)
+    assert main(["calibrate", "--bundle", str(toy32_dir), "--log", str(log), "--out",
+                 str(tmp_path / "a"), "--no-plots"]) == 0
+    cap = capsys.readouterr()
+    assert "calibrate [" in cap.err and "screening: " in cap.err and " s] " in cap.err
+    # the success lines read cleanly: no "false: None:"
+    assert "unexplained: false -- the residual is at the sensor noise floor" in cap.out
+    assert "None:" not in cap.out
+    assert main(["calibrate", "--bundle", str(toy32_dir), "--log", str(log), "--out",
+                 str(tmp_path / "b"), "--no-plots", "--quiet"]) == 0
+    cap = capsys.readouterr()
+    assert cap.out == "" and cap.err == ""
+    assert (tmp_path / "b" / "report.json").exists()
+
+
+def test_calibrate_progress_callback_in_python(toy32, twin_log):
+    from lightloop.sensor_models import Calibrator
+
+    _, lg = twin_log(toy32, ["gain"], 5)
+    seen = []
+    Calibrator(progress=lambda stage, effect, elapsed: seen.append((stage, effect, elapsed))).fit(toy32, lg)
+    stages = [s for s, _, _ in seen]
+    assert {"reading log", "screening", "fitting", "refitting", "diagnosing"} <= set(stages)
+    assert ("screening", "gain") in {(s, e) for s, e, _ in seen}
+    el = [e for _, _, e in seen]
+    assert el == sorted(el) and el[0] >= 0
+
+
+@pytest.mark.parametrize("cell,unit", [("1e300", "normalized"), ("-1e300", "lux"), ("1e12", "normalized")])
+def test_huge_readings_are_refused_up_front_naming_the_field(cell, unit, tmp_path, toy32_dir, capsys):
+    log = tmp_path / "m.csv"
+    assert main(["twin", str(toy32_dir), "--effects", "gain", "--no-controller",
+                 "--random-steps", "10", "--out", str(log)]) == 0
+    lines = log.read_text().splitlines()
+    header = lines[0].split(",")
+    col = header.index("y.S03.g")
+    cells = lines[7].split(",")
+    cells[col] = cell
+    lines[7] = ",".join(cells)
+    log.write_text("\n".join(lines) + "\n")
+    capsys.readouterr()
+    out = tmp_path / "o"
+    assert main(["calibrate", "--bundle", str(toy32_dir), "--log", str(log), "--out", str(out),
+                 "--units", unit]) == 2
+    err = capsys.readouterr().err
+    assert "line 8" in err and "'y.S03.g'" in err and "not a plausible reading" in err
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    assert not out.exists() or not (out / "report.json").exists()
+
+
+def test_calibrator_parameters_are_checked(toy32, twin_log):
+    from lightloop.sensor_models import CalibrationError, Calibrator
+
+    _, lg = twin_log(toy32, [], 1)
+    for bad in ({"blocks": 1}, {"blocks": 2.5}, {"z_threshold": -1.0}, {"units": "lumens"},
+                {"effects": 3}, {"progress": "yes"}, {"structure_threshold": 1.0}, {"plots": 1}):
+        with pytest.raises(CalibrationError, match=f"parameter '{next(iter(bad))}'"):
+            Calibrator(**bad).fit(toy32, lg)
+    c = Calibrator(blocks=5)
+    assert c.get_params()["blocks"] == 5 and c.set_params(blocks=7).blocks == 7
+    assert repr(c) == "Calibrator(blocks=7)"
+    with pytest.raises(CalibrationError, match="no parameter 'block'"):
+        c.set_params(block=3)
+    with pytest.raises(CalibrationError, match="not fitted"):
+        Calibrator().predict(lg.U)
+
+
+def test_twin_noise_rel_option(tmp_path, toy32_dir, capsys):
+    log = tmp_path / "m.csv"
+    assert main(["twin", str(toy32_dir), "--noise", "0.001", "--noise-rel", "0.02",
+                 "--no-controller", "--random-steps", "10", "--out", str(log)]) == 0
+    assert "+ 0.02 x reading" in capsys.readouterr().out
+    truth = json.loads((tmp_path / "m.truth.json").read_text())
+    assert truth["noise_rel"] == 0.02 and truth["noise_std"] == 0.001
+    assert main(["twin", str(toy32_dir), "--noise-rel", "-1", "--out", str(tmp_path / "x.csv")]) == 2
+    assert "--noise-rel" in capsys.readouterr().err

@@ -115,7 +115,7 @@ def test_practical_size_rule(toy32):
     for e in r["effects_not_written"]:
         assert e["verdict"] == "rejected" and "practical size" in e["reason"]
     assert {e["name"] for e in r["effects_not_written"]} == {"crosstalk", "dimming_curve"}
-    assert r["unexplained"] is False and r["unexplained_detail"].startswith("None of practical size")
+    assert r["unexplained"] is False and "below the practical size" in r["unexplained_detail"]
     rng = float(np.quantile(np.abs(lg.Y), 0.999))
     assert r["min_practical_size"] == pytest.approx(max(0.5 * r["noise_floor"]["sigma"], 1e-3 * rng), rel=0.05)
 
