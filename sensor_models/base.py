@@ -228,3 +228,17 @@ class Effect:
                     continue
             out.append(f"{k} = {round(v, 4) if isinstance(v, float) else v}")
         return ", ".join(out)
+
+
+class DiscreteEffect(Effect):
+    """An effect with only discrete settings (a lag, a wiring map, an ADC step): nothing
+    for the least-squares fitter to vary; its settings come from ``starts`` or ``screen``."""
+
+    def to_vector(self, params: dict, ctx: Context) -> np.ndarray:
+        return np.zeros(0)
+
+    def from_vector(self, v: np.ndarray, params: dict, ctx: Context) -> dict:
+        return dict(params)
+
+    def bounds(self, params: dict, ctx: Context) -> tuple[np.ndarray, np.ndarray]:
+        return np.zeros(0), np.zeros(0)

@@ -28,7 +28,7 @@ import math
 import numpy as np
 
 from . import angular as _ang
-from .base import Context, Effect, EffectError, arr, num, tolist
+from .base import Context, DiscreteEffect, Effect, EffectError, arr, num, tolist
 from .registry import EFFECTS, get, library, parse_names, register_effect, twin_only
 from .spectral import random_spectral_crosstalk
 
@@ -80,7 +80,7 @@ class _PerSensorChannel(Effect):
 # ---------------------------------------------------------------------------------------
 # command path (fixture side)
 # ---------------------------------------------------------------------------------------
-class Latency(Effect):
+class Latency(DiscreteEffect):
     uniform_over_fixtures = True  # the same for every fixture: commutes with a wiring swap
     name = "latency"
     stage, order = "command", 10
@@ -102,15 +102,6 @@ class Latency(Effect):
         if k != int(k):
             raise EffectError(f"effect 'latency': 'samples' must be an integer, got {k}")
         return {"samples": int(k)}
-
-    def to_vector(self, params, ctx):
-        return np.zeros(0)
-
-    def from_vector(self, v, params, ctx):
-        return {"samples": int(params["samples"])}
-
-    def bounds(self, params, ctx):
-        return np.zeros(0), np.zeros(0)
 
     def starts(self, ctx, Y):
         return [{"samples": k} for k in range(1, self.max_k + 1)]

@@ -23,13 +23,21 @@ from typing import Any
 import numpy as np
 
 from ..bundle import CHANNELS
-from .base import Context, Effect, EffectError, arr, choice, num, tolist
+from .base import Context, DiscreteEffect, Effect, EffectError, arr, choice, num, tolist
 from .effects import corner_light
 
 
 def _hours(t, t0: float, t1: float) -> np.ndarray:
     """Hours since ``t0``, held at ``t1`` after the span (the room as the log left it)."""
     return (np.clip(np.asarray(t, float), t0, t1) - t0) / 3600.0
+
+
+def _pays_for_itself(R: np.ndarray, sse_with: float, n_params: int, threshold: float = 10.0) -> bool:
+    """Does an extra part (a second fault, window) lower the BIC by more than ``threshold``
+    from the residual ``R`` it is fitted on?"""
+    n = R.size
+    sse0 = float((R ** 2).sum())
+    return n * math.log(max(sse_with, 1e-300) / max(sse0, 1e-300)) + n_params * math.log(n) < -threshold
 
 
 def _fid(ctx: Context, fid: str, name: str, what: str = "fixture") -> int:
@@ -372,11 +380,8 @@ class ChannelFault(Effect):
             if lvl is not None:
                 f["level"] = lvl
             trial = {**base, self.name: {"faults": faults + [f]}}
-            if faults:  # an extra fault must pay for itself
-                n = R.size
-                sse0, sse1 = float((R ** 2).sum()), fitter.sse(trial, rows=rws)
-                if n * math.log(max(sse1, 1e-300) / max(sse0, 1e-300)) + 2 * math.log(n) > -10.0:
-                    break
+            if faults and not _pays_for_itself(R, fitter.sse(trial, rows=rws), 2):
+                break
             faults.append(f)
             base = trial
         return base if faults else None
@@ -385,7 +390,7 @@ class ChannelFault(Effect):
 # ---------------------------------------------------------------------------------------
 # address swaps
 # ---------------------------------------------------------------------------------------
-class AddressSwap(Effect):
+class AddressSwap(DiscreteEffect):
     name = "address_swap"
     bakeable = True  # a permutation of C's columns (fixtures) or rows (sensors)
     stage, order = "command", 5
@@ -425,15 +430,6 @@ class AddressSwap(Effect):
             raise EffectError("effect 'address_swap': 'map' must be a permutation (every device "
                               f"it names answers exactly one address), got {mp}")
         return {"target": target, "map": {str(k): str(v) for k, v in mp.items() if k != v}}
-
-    def to_vector(self, params, ctx):
-        return np.zeros(0)
-
-    def from_vector(self, v, params, ctx):
-        return dict(params)
-
-    def bounds(self, params, ctx):
-        return np.zeros(0), np.zeros(0)
 
     def n_params(self, params, ctx):
         return len(params["map"])
@@ -640,11 +636,8 @@ class Occlusion(Effect):
             w = {"sensor": ctx.sensor_ids[m], "t_on": t_on, "t_off": t_off,
                  "factor": np.clip(f, 0.0, 1.5).tolist()}
             trial = {**base, self.name: {"windows": wins + [w]}}
-            if wins:
-                n = R.size
-                sse0, sse1 = float((R ** 2).sum()), fitter.sse(trial, rows=rws)
-                if n * math.log(max(sse1, 1e-300) / max(sse0, 1e-300)) + 5 * math.log(n) > -10.0:
-                    break
+            if wins and not _pays_for_itself(R, fitter.sse(trial, rows=rws), 5):
+                break
             wins.append(w)
             base = trial
         return base if wins else None
@@ -722,7 +715,7 @@ def scan_window(R: np.ndarray, P: np.ndarray, coarse: int = 120):
 # ---------------------------------------------------------------------------------------
 # quantization
 # ---------------------------------------------------------------------------------------
-class Quantization(Effect):
+class Quantization(DiscreteEffect):
     name = "quantization"
     stage, order = "clip", 20
     noise_like = True
@@ -743,15 +736,6 @@ class Quantization(Effect):
     def check(self, params, ctx):
         return {"step": num(params, "step", self.name, 0.0, math.inf),
                 "origin": num(params, "origin", self.name) if "origin" in params else 0.0}
-
-    def to_vector(self, params, ctx):
-        return np.zeros(0)
-
-    def from_vector(self, v, params, ctx):
-        return dict(params)
-
-    def bounds(self, params, ctx):
-        return np.zeros(0), np.zeros(0)
 
     def n_params(self, params, ctx):
         return 1
