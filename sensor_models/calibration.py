@@ -277,6 +277,7 @@ class Calibrator:
         # 3. refit without the probes, judge each effect, keep the confirmed, verify
         lib = {n: p for n, p in sel.specs.items() if n not in PROBES}
         judged_by: dict[str, dict] = {}
+        fitter.mask = self._probe_mask(fitter, sel)
         written, info = self._refit(fitter, lib)
         floor = self._floor(fitter, written, lg)
         min_size = trust.min_practical_size(floor.sigma, Yobs)
@@ -289,6 +290,7 @@ class Calibrator:
         for rnd in range(3):
             if not written:
                 break
+            fitter.mask = None  # judged on every reading
             judged = trust.assess(fitter, written, info=info, z_threshold=self.z_threshold,
                                   min_size=min_size, probes={p["name"]: p["params"] for p in sel.probes},
                                   progress=lambda st, ef: self._say(st, ef))
@@ -296,7 +298,9 @@ class Calibrator:
             keep = [j["name"] for j in judged if j["verdict"] == "confirmed"]
             if len(keep) == len(judged):
                 break
+            fitter.mask = self._probe_mask(fitter, sel)
             written, info = self._refit(fitter, {n: written[n] for n in keep})
+        fitter.mask = None
         verdicts = list(judged_by.values())
         # verify against the input bundle on the held-out rows
         R0 = fitter.residual({}, "test")
@@ -338,6 +342,10 @@ class Calibrator:
         if sel.probes:  # the probes the search kept, refitted on top of the written model
             with_probes = {**written, **{pr["name"]: pr["params"] for pr in sel.probes}}
             with_probes = fitter.fit(with_probes, [pr["name"] for pr in sel.probes])
+            for _ in range(4):  # a probe's parts too small to matter (a second window)
+                with_probes, dropped = trust.prune_parts(fitter, with_probes, min_size)
+                if not dropped:
+                    break
             sse_w = float((R_all[test] ** 2).sum())
             for pr in sel.probes:
                 alone = {**written, pr["name"]: with_probes[pr["name"]]}
@@ -432,6 +440,24 @@ class Calibrator:
         self.log_ = lg
         self.out_dir_ = None
         return self
+
+    def _probe_mask(self, fitter: Fitter, sel) -> np.ndarray | None:
+        """The readings the search's located probes say carry structure outside the
+        library (a window's sensor inside the window, the channels a step moves after it),
+        left out of the refit so that they do not bend the written effects; None without
+        such probes. The written model is judged and reported on every reading."""
+        loc = [pr for pr in sel.probes if hasattr(PROBES[pr["name"]], "affected")]
+        if not loc:
+            return None
+        P = fitter.predict(sel.specs)[:, fitter.cols]
+        sigma = NZ.estimate(fitter.Yobs - P, P, fitter.data.U, fitter.data.t, fitter.Yobs).sigma \
+            or float(np.std(fitter.Yobs - P))
+        bad = np.zeros(fitter.Yobs.shape, bool)
+        for pr in loc:
+            bad |= PROBES[pr["name"]].affected(pr["params"], fitter, sigma)
+        if bad.mean() > 0.5:   # most of the log: nothing clean to fit on
+            return None
+        return ~bad
 
     def _refit(self, fitter: Fitter, specs: dict) -> tuple[dict, dict | None]:
         """Refit ``specs`` jointly; a time window's edges are located on all rows (an edge

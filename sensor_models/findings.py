@@ -105,6 +105,17 @@ def locate(fitter, probes: list[dict], found: list[tuple[str, dict, float]], ctx
             out.append(_finding("step", max(share, 0.0), sensors=[ctx.sensor_ids[i] for i in top],
                                 t_start=t_c, evidence={"amplitude": amp.tolist(), "probe": "step_change"},
                                 words=words))
+        elif pr["name"] == "sensor_window":
+            for w in pr["params"]["windows"]:
+                fac = float(np.mean(w["factor"]))
+                words = (f"{w['sensor']} reads {fac:.2g}x between t = {w['t_on']:.4g} s and "
+                         f"t = {w['t_off']:.4g} s (something shaded or lit it then; add occlusion "
+                         "to --effects to model it)")
+                out.append(_finding("window", max(pr.get("share", 0.0), 0.0), sensors=[w["sensor"]],
+                                    channels=[f"y.{w['sensor']}.{k}" for k in CHANNELS],
+                                    t_start=w["t_on"], t_end=w["t_off"],
+                                    evidence={"factor": w["factor"], "probe": "sensor_window"},
+                                    words=words))
         elif pr["name"] == "level_nonlinearity":
             xk = np.asarray(pr["params"]["knots"], float)
             vk = np.asarray(pr["params"]["values"], float)

@@ -28,7 +28,8 @@
   when BIC prefers that (ambient -> offset).
 * Probes: structure that is *not* in the effect library (``step_change``: a light that
   switches on or off at one moment; ``level_nonlinearity``: readings that bend with their
-  own level) competes in the same search, so such structure is absorbed by the probe
+  own level; ``sensor_window``: one sensor's gain different between two times, when
+  ``occlusion`` is not a candidate) competes in the same search, so such structure is absorbed by the probe
   instead of being fitted away by a wrong library effect. A selected probe is never
   reported as an effect; it makes the calibration report "unexplained".
 """
@@ -47,6 +48,7 @@ from scipy import sparse
 
 from . import registry
 from .base import Context, Effect
+from .faults import Occlusion
 from .model import SensorModel
 
 
@@ -85,6 +87,12 @@ class StepProbe(Effect):
     def additive(self, p, t, ctx):
         on = (np.asarray(t, float) >= float(p["t_c"])).astype(float)
         return on[:, None] * np.asarray(p["amplitude"], float).ravel()[None, :]
+
+    def affected(self, params, fitter: "Fitter", sigma: float) -> np.ndarray:
+        """(T, K) True where the step moves a reading by more than 3 sigma."""
+        amp = np.asarray(params["amplitude"], float).ravel()[fitter.cols]
+        on = fitter.data.t >= float(params["t_c"])
+        return on[:, None] & (np.abs(amp) > 3.0 * sigma)[None, :]
 
     def screen(self, fitter: "Fitter", current: dict[str, dict], *, rows=None) -> dict[str, dict]:
         """Closed-form scan of t_c over the sample times of ``rows`` (default: the
@@ -163,7 +171,26 @@ class LevelProbe(Effect):
         return out
 
 
-PROBES: dict[str, Effect] = {"step_change": StepProbe(), "level_nonlinearity": LevelProbe()}
+class WindowProbe(Occlusion):
+    """One sensor's gain different between two times (the ``occlusion`` effect's model),
+    as a probe: a shadow or reflection the candidates cannot describe is absorbed by it
+    instead of bending a real effect (a crosstalk shared by every sensor), and is reported
+    as a located finding. When ``occlusion`` is a candidate it displaces this probe."""
+
+    name = "sensor_window"
+    doc = "Probe (not an effect): one sensor reads f x between t_on and t_off."
+
+    def affected(self, params, fitter: "Fitter", sigma: float) -> np.ndarray:
+        """(T, K) True on the window's sensor inside the window."""
+        out = np.zeros(fitter.Yobs.shape, bool)
+        for chans, on in self.where(params, fitter.ctx, fitter.data.t):
+            k = fitter.pos[chans]
+            out[np.ix_(on, k[k >= 0])] = True
+        return out
+
+
+PROBES: dict[str, Effect] = {"step_change": StepProbe(), "level_nonlinearity": LevelProbe(),
+                             "sensor_window": WindowProbe()}
 
 
 def effect(name: str) -> Effect:
@@ -241,7 +268,8 @@ class Fitter:
     Row sets are named: ``"all"``, ``"train"``, ``"test"`` and ``"screen"`` (at most
     ``screen_rows`` training rows, evenly spread: candidates are screened on them).
     ``shift`` (T, K), when set, is subtracted from the measured readings (a structure
-    model held fixed while the effects are refitted: the trust checks)."""
+    model held fixed); ``mask`` (T, K) bool, when set, leaves the False readings out of
+    every residual (the readings a located probe says carry structure outside the model)."""
 
     def __init__(self, ctx: Context, data: FitData, *, screen_rows: int | None = None,
                  jac_rows: int | None = None):
@@ -252,6 +280,7 @@ class Fitter:
         self.pos[self.cols] = np.arange(self.cols.size)
         self.Yobs = data.Y[:, self.cols]
         self.shift: np.ndarray | None = None
+        self.mask: np.ndarray | None = None   # (T, K) False: readings left out of fits
         self.n_evals = 0
         self.screen_iterations = 4   # Levenberg-Marquardt iterations per start when screening
         K = max(self.cols.size, 1)
@@ -350,7 +379,15 @@ class Fitter:
         Z = self.transported(m, rows)
         if stage == "transport":
             return Z
-        return m.reading(Z, self.data.t[self.rows(rows)])
+        return self._reading(m, specs, Z, self.data.t[self.rows(rows)])
+
+    def _reading(self, m: SensorModel, specs: dict, Z: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """The reading stage, with the reading-stage probes (a sensor's window) after it."""
+        Z = m.reading(Z, t)
+        for n, p in specs.items():
+            if n in PROBES and PROBES[n].stage == "reading":
+                Z = PROBES[n].forward(Z, p, t, self.ctx)
+        return Z
 
     def predict(self, specs: dict[str, dict], rows="all") -> np.ndarray:
         """Expected readings (n, 3M) on ``rows`` (noise-like effects left out)."""
@@ -358,7 +395,7 @@ class Fitter:
         m = self.model(specs)
         r = self.rows(rows)
         t = self.data.t[r]
-        Z = m.reading(self.transported(m, rows), t)
+        Z = self._reading(m, specs, self.transported(m, rows), t)
         extra = None
         for n, p in specs.items():
             if n in PROBES and hasattr(PROBES[n], "additive"):
@@ -384,6 +421,8 @@ class Fitter:
         R = self.Yobs[r] - self.predict(specs, rows)[:, self.cols]
         if self.shift is not None:
             R = R - self.shift[r]
+        if self.mask is not None:
+            R = R * self.mask[r]
         return R
 
     def sse(self, specs: dict[str, dict], rows="train") -> float:
@@ -700,13 +739,17 @@ class _Search:
         full)."""
         specs = self.f.fit(trial, list(trial), max_nfev=10 if quick else 60)
         for n in list(specs):
-            if n == "occlusion":  # window edges: re-scanned on the training rows after the fit
-                specs = registry.effect(n).relocate(self.f, specs, "train")
+            if hasattr(effect(n), "relocate"):
+                # window edges, re-scanned after the fit on all rows: an edge inside a held-out
+                # block is visible only there (the two edge times are the one thing the held-out
+                # rows inform; the factors are fitted on the training rows)
+                specs = effect(n).relocate(self.f, specs, "all")
+                specs = self.f.fit(specs, [n], max_nfev=10)
         return specs
 
 
 def select_effects(fitter: Fitter, candidates: list[str], *,
-                   probes: list[str] = ("step_change", "level_nonlinearity"),
+                   probes: list[str] = ("step_change", "level_nonlinearity", "sensor_window"),
                    bic_threshold: float = 10.0, z_threshold: float = 3.0, max_effects: int = 6,
                    n_polish: int = 3, start: list[str] | None = None,
                    progress: Callable | None = None) -> Selection:
@@ -839,7 +882,7 @@ def _displace_probes(S: _Search, current: dict, sc_cur: Score, R_cur: np.ndarray
         for _, name, trial in screened[:S.n_polish]:
             polished = S.polish(trial)
             sc, R_new = S.evaluate(polished)
-            if sc.bic_train < sc_cur.bic_train:
+            if sc.bic_train <= sc_cur.bic_train + 1e-9 * abs(sc_cur.bic_train):  # ties: the library
                 current, sc_cur, R_cur = polished, sc, R_new
                 swapped.append([probe, name])
                 break

@@ -41,6 +41,17 @@ def test_reported_model_is_the_written_one(tmp_path, toy32, twin_log):
     assert rmse == pytest.approx(r["rmse_after"], rel=1e-6)      # the bundle on disk is the model reported
     np.testing.assert_allclose(cal.predict(lg.U, lg.t), Y_plant, atol=1e-9)
     assert r["rmse_after"] <= r["rmse_before"]
+    # the shadow does not bend the real effect: crosstalk is written, at the floor where the
+    # sensor is not shadowed, and the shadow is located with both edges
+    assert [e["name"] for e in r["effects"]] == ["crosstalk"]
+    X = np.asarray(r["effects"][0]["params"]["matrix"])
+    assert np.abs(X - np.asarray(tw.truth["effects"][0]["params"]["matrix"])).max() < 0.005
+    w = tw.truth["effects"][1]["params"]["windows"][0]
+    win = [f for f in r["unexplained_findings"] if f["kind"] == "window"]
+    assert len(win) == 1 and win[0]["sensors"] == [w["sensor"]]
+    dt = float(np.median(np.diff(lg.t)))
+    assert abs(win[0]["t_start"] - w["t_on"]) <= 2 * dt and abs(win[0]["t_end"] - w["t_off"]) <= 2 * dt
+    assert f"{w['sensor']} reads 0.62x between t = " in r["unexplained_detail"]
 
 
 def test_a_model_worse_than_the_input_is_not_written(tmp_path, toy32, monkeypatch):
