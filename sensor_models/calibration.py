@@ -52,7 +52,7 @@ from . import trust
 from .base import Context, EffectError
 from .faults import wiring_map
 from .fitting import PROBES, FitData, Fitter, block_count, select_effects, split_blocks
-from .logs import LogError, MeasurementLog, check_values, read_log
+from .logs import MeasurementLog, check_values, read_log
 from .model import SensorModel, SensorPlant
 from .plant import plant_from_bundle
 

@@ -703,7 +703,6 @@ class _Search:
 
     def screen_all(self, current, pool):
         out = []
-        n0 = len(self.f.rows("screen"))
         sse0, n = self.f.score_rows(current, "screen")
         p0 = self.f.n_params(current)
         for name in pool:
@@ -715,7 +714,6 @@ class _Search:
             dbic = n * math.log(max(sse, 1e-300) / max(sse0, 1e-300)) + \
                 (self.f.n_params(trial) - p0) * math.log(max(n, 2))
             out.append((dbic, name, trial))
-        del n0
         out.sort(key=lambda x: x[0])
         return out
 
@@ -763,14 +761,12 @@ def select_effects(fitter: Fitter, candidates: list[str], *,
     sc_cur, R_cur = S.evaluate(current)
     log: list[dict[str, Any]] = []
     rounds = 0
-    last_screen: list = []
     while rounds < max_effects + len(probes) + 2:
         rounds += 1
         pool = [c for c in S.candidates + S.probes if c not in current]
         if not pool:
             break
         screened = S.screen_all(current, pool)
-        last_screen = screened
         entry: dict[str, Any] = {"round": rounds, "current": list(current),
                                  "rmse_test": sc_cur.rmse_test,
                                  "screened": [{"name": n, "delta_bic_screen": d} for d, n, _ in screened]}
@@ -825,7 +821,6 @@ def select_effects(fitter: Fitter, candidates: list[str], *,
     current, swaps = _simplify(S, current, sc_cur)
     if swaps:
         log.append({"round": "simplify", "swapped": swaps})
-    del last_screen
     return Selection(specs=current, log=log)
 
 
