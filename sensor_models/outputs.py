@@ -252,7 +252,7 @@ def report_markdown(cal: Calibrator, figs: dict[str, str], src: Bundle) -> str:
     lpu = float(src.lux_per_unit)
     nf = r["noise_floor"]
     L = [f"# Calibration report: {src.room}", ""]
-    L += [f"- bundle: `{d['bundle']}`", f"- log: `{d['log']}` ({d['rows']} rows, units "
+    L += [f"- bundle: `{d['bundle'] or '(in memory)'}`", f"- log: `{d['log'] or '(in memory)'}` ({d['rows']} rows, units "
           f"{d['units']}; readings below in the bundle's normalised units, x {lpu:.4g} for lux)",
           f"- observed sensors: {', '.join(d['observed_sensors'])}",
           f"- split: {d['split']['train_rows']} training rows, {d['split']['test_rows']} "
@@ -334,18 +334,21 @@ def report_markdown(cal: Calibrator, figs: dict[str, str], src: Bundle) -> str:
           f"and the held-out error falls with z > {d['thresholds']['z']:g}; the lowest training "
           "BIC wins, and earlier terms it made redundant are dropped. When no single candidate "
           "is admissible, pairs are tried; at the end each chosen effect is exchanged for each "
-          "well-screening other. `step_change` and `level_nonlinearity` are probes for structure "
-          "outside the library; they are never reported as effects. Then the chosen effects "
-          "are refitted without the probes and judged one by one (held-out contribution, "
+          "well-screening other. `step_change`, `level_nonlinearity` and `sensor_window` are "
+          "probes for structure outside the library; they are never reported as effects. Then "
+          "the chosen effects "
+          "are refitted without the probes (and without the readings a located probe marks) "
+          "and judged one by one (held-out contribution, "
           "practical size, bounds, consistency across halves of the log); only the confirmed are written.", ""]
     for ent in d["selection"]:
         if isinstance(ent.get("round"), str):
             L.append(f"- {ent['round']}: {ent.get('swapped')}")
             continue
+        tried = "; ".join(f"{p['name']} (RMSE {p['rmse_test']:.4g}, dBIC {p['delta_bic_train']:.1f}, "
+                          f"z {p['heldout_z']:.1f})" for p in ent.get("polished", []))
         L.append(f"- round {ent['round']} (held-out RMSE {ent['rmse_test']:.4g}): chosen "
-                 f"**{ent['chosen'] or 'none'}**; refitted: " + "; ".join(
-                     f"{p['name']} (RMSE {p['rmse_test']:.4g}, dBIC {p['delta_bic_train']:.1f}, "
-                     f"z {p['heldout_z']:.1f})" for p in ent.get("polished", [])))
+                 f"**{ent['chosen'] or 'none'}**; " + (f"refitted: {tried}" if tried else
+                 "no candidate screened plausibly and the residual is at the noise floor"))
     for tag, label in (("before", "before calibration"), ("after", "after calibration")):
         dg = d[tag]
         L += ["", f"## Residual diagnosis {label}", ""]
