@@ -662,6 +662,26 @@ def heldout_z(R_old: np.ndarray, R_new: np.ndarray) -> float:
     return float(np.mean(d)) / (s / math.sqrt(d.size))
 
 
+#: when a candidate changes few held-out readings, z cannot exceed sqrt(their number): it
+#: is then supported when its improvement there is consistent, z >= CONSISTENT sqrt(n)
+CONSISTENT = 0.8
+
+
+def heldout_support(R_old: np.ndarray, R_new: np.ndarray, z_threshold: float) -> tuple[bool, float, int]:
+    """(supported, z, n changed): is the new model's held-out error significantly smaller?
+
+    ``z`` is :func:`heldout_z`. A model that changes only n held-out readings can reach at
+    most z = sqrt(n) (a window that the held-out blocks barely see); when sqrt(n) <
+    z_threshold / CONSISTENT, the change is supported when z >= CONSISTENT sqrt(n) (almost
+    every changed reading improved) instead."""
+    z = heldout_z(R_old, R_new)
+    diff = np.abs(R_old - R_new) > 1e-12 + 1e-9 * np.abs(R_old)
+    n = int(diff.sum())
+    small = 0 < n < (z_threshold / CONSISTENT) ** 2
+    ok = z > z_threshold or (small and z >= CONSISTENT * math.sqrt(n))
+    return bool(ok), z, n
+
+
 class _Search:
     """State of one :func:`select_effects` run (the fitter, thresholds, progress)."""
 
@@ -686,8 +706,8 @@ class _Search:
 
     def admissible(self, sc, R_test, sc_cur, R_cur_test, k: int = 1) -> tuple[bool, float, float]:
         dbic = sc.bic_train - sc_cur.bic_train
-        z = heldout_z(R_cur_test, R_test)
-        return bool(dbic < -k * self.bic and z > self.z), dbic, z
+        ok, z, _ = heldout_support(R_cur_test, R_test, self.z)
+        return bool(dbic < -k * self.bic and ok), dbic, z
 
     def at_floor(self, specs) -> bool:
         """Is the held-out residual already at the noise floor (standardised RMS <= 1.1)?

@@ -5,7 +5,9 @@ For every effect e of a fitted model (docs/calibration.md, "Trust per effect"):
 
 * **held-out contribution**: the rise of the held-out RMSE when e is removed and the
   other effects are refitted, with the one-sided z of the per-reading difference of
-  squared residuals;
+  squared residuals (significant: z > the threshold, or, for an effect that changes fewer
+  held-out readings than that can show, z >= 0.8 sqrt(their number):
+  :func:`.fitting.heldout_support`);
 * **parameter uncertainty**: standard errors from the Gauss-Newton covariance
   ``s^2 (J^T J)^-1``, ``s^2 = SSE / (n - p)`` on the training rows (discrete settings --
   a lag, a wiring map, a fault's location, a window's edges -- have none);
@@ -42,7 +44,7 @@ from typing import Any
 
 import numpy as np
 
-from .fitting import Fitter, effect, heldout_z
+from .fitting import Fitter, effect, heldout_support
 
 
 def min_practical_size(nf_sigma: float | None, Y: np.ndarray) -> float:
@@ -149,7 +151,7 @@ def assess(fitter: Fitter, specs: dict[str, dict], *, info: dict | None, z_thres
         refit = fitter.fit(rest, list(rest), max_nfev=25) if rest else rest
         R_red = fitter.residual(refit, "test")
         rmse_red = float(np.sqrt(np.mean(R_red ** 2)))
-        z = heldout_z(R_red, R_full)
+        significant, z, n_changed = heldout_support(R_red, R_full, z_threshold)
         consistent, moved = True, None
         if name in WINDOWED and hasattr(effect(name), "where"):
             R_all = fitter.residual(specs)
@@ -168,7 +170,6 @@ def assess(fitter: Fitter, specs: dict[str, dict], *, info: dict | None, z_thres
             moved = _channel_rms_max(pa, pb)
             consistent = moved <= max(0.02 * size, 2.0 * min_size)
         bounds = unc[name]["at_bound"]
-        significant = z > z_threshold
         practical = size >= min_size
         if not significant or not practical:
             verdict = "rejected"
@@ -178,8 +179,9 @@ def assess(fitter: Fitter, specs: dict[str, dict], *, info: dict | None, z_thres
             verdict = "confirmed"
         why = []
         if not significant:
-            why.append(f"held-out z {z:.2f} <= {z_threshold:g}: removing it does not make the "
-                       "held-out prediction significantly worse")
+            why.append(f"held-out z {z:.2f} <= {z_threshold:g} (over the {n_changed} held-out "
+                       "readings it changes): removing it does not make the held-out prediction "
+                       "significantly worse")
         if not practical:
             why.append(f"its largest change to a reading channel ({size:.3g} RMS) is below the "
                        f"practical size {min_size:.3g}")
