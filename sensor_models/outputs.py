@@ -176,8 +176,12 @@ def write_outputs(cal: Calibrator, out_dir, *, plots: bool = True) -> Path:
     out = Path(out_dir)
     src = cal.input_bundle_
     _check_out(out, src)
-    out.mkdir(parents=True, exist_ok=True)
-    recovered = recover(out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        recovered = recover(out)
+    except OSError as e:
+        raise CalibrationError(f"--out {out}: cannot write there ({e.strerror or e}: "
+                               f"{e.filename or out}); choose a folder you can write to") from None
     _check_targets(out)
     diag = dict(cal.diagnostics_)
     if recovered:

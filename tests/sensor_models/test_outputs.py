@@ -125,3 +125,26 @@ def test_report_json_is_strict_json(tmp_path, toy32_dir, log_path):
     text = (out / "report.json").read_text()
     json.loads(text, parse_constant=lambda c: pytest.fail(f"{c} in report.json"))
     assert np.isfinite(json.loads(text)["rmse_after"])
+
+
+def test_an_unwritable_out_is_one_line(tmp_path, toy32_dir, log_path, capsys, monkeypatch):
+    """An --out the process cannot create (PermissionError, as for a read-only folder; the
+    tests may run as root, who can write anywhere, so the refusal is simulated)."""
+    from pathlib import Path
+
+    from lightloop.cli import main
+
+    target = tmp_path / "ro" / "cal"
+    real = Path.mkdir
+
+    def mkdir(self, *a, **k):
+        if self == target:
+            raise PermissionError(13, "Permission denied", str(self))
+        return real(self, *a, **k)
+
+    monkeypatch.setattr(Path, "mkdir", mkdir)
+    assert main(["calibrate", "--bundle", str(toy32_dir), "--log", str(log_path), "--out",
+                 str(target), "--effects", "gain", "--no-plots"]) == 2
+    err = capsys.readouterr().err
+    assert "cannot write there (Permission denied" in err and str(target) in err
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
