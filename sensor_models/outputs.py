@@ -96,6 +96,10 @@ def recover(out: Path) -> list[str]:
             for n in [x for x in OUTPUT_NAMES if x in names]:
                 if (p / n).exists():
                     _move(p / n, out / n)
+            # the moved-in files are lightloop's own set: the ledger says so, so this run may
+            # replace them (the interrupted run never got to record them)
+            OutputSet(out, tuple(n for n in names if n != "bundle"), "calibrate",
+                      whole_folder=False).record()
             done.append(f"finished an interrupted commit of run {tag} (its new outputs moved in)")
         else:
             done.append(f"removed the incomplete staging folder {name} of an interrupted run")
@@ -129,7 +133,7 @@ def _check_targets(out: Path) -> None:
                                    "move or remove it (nothing was written)")
 
 
-def _check_out(out: Path, src: Bundle) -> OutputSet:
+def _check_out(out: Path, src: Bundle) -> None:
     """Refuse an ``--out`` whose writes would touch the input bundle: the bundle itself, a
     folder inside it, or the folder whose ``bundle/`` the input is (a re-calibration of an
     earlier result into that result's folder would replace its own input); then claim the
@@ -144,6 +148,10 @@ def _check_out(out: Path, src: Bundle) -> OutputSet:
                                    "outside it (inputs are never modified)")
     if Path(out).exists() and not Path(out).is_dir():
         raise CalibrationError(f"--out {out} exists and is not a directory")
+    return None
+
+
+def _claim(out: Path) -> OutputSet:
     return claim_files(out, [n for n in OUTPUT_NAMES if n != "bundle"], command="calibrate",
                        force_flag=None, bundles=["bundle"])
 
@@ -180,10 +188,15 @@ def write_outputs(cal: Calibrator, out_dir, *, plots: bool = True) -> Path:
     """Write a fitted :class:`Calibrator`'s outputs into ``out_dir`` as one set."""
     out = Path(out_dir)
     src = cal.input_bundle_
-    claim = _check_out(out, src)
+    _check_out(out, src)
+    try:
+        recovered = recover(out)        # an interrupted earlier run's set, finished or undone
+    except OSError as e:
+        raise CalibrationError(f"--out {out}: cannot write there ({e.strerror or e}: "
+                               f"{e.filename or out}); choose a folder you can write to") from None
+    claim = _claim(out)
     try:
         out.mkdir(parents=True, exist_ok=True)
-        recovered = recover(out)
     except OSError as e:
         raise CalibrationError(f"--out {out}: cannot write there ({e.strerror or e}: "
                                f"{e.filename or out}); choose a folder you can write to") from None

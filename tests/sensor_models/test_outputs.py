@@ -17,6 +17,7 @@ import pytest
 from lightloop.bundle import load_bundle
 from lightloop.sensor_models import Calibrator, make_twin
 from lightloop.sensor_models.logs import write_log
+from lightloop.bundle.outputs import LEDGER
 from lightloop.sensor_models.outputs import OUTPUT_NAMES
 
 
@@ -76,7 +77,7 @@ def test_kill_during_the_commit_never_mixes_sets_and_the_next_run_completes(move
     Calibrator(effects="gain", plots=False).fit(toy32_dir, log_path).write(out)
     r, m = _run_id_of_set(out)
     assert r == m is not None and r != old_id[0]
-    assert not [p.name for p in out.iterdir() if p.name.startswith(".")]
+    assert [p.name for p in out.iterdir() if p.name.startswith(".")] == [LEDGER]
     notes = json.loads((out / "diagnostics.json").read_text())["notes"]
     assert any("interrupted commit" in n for n in notes)
 
@@ -93,7 +94,7 @@ def test_stale_staging_folders_of_dead_runs_are_cleaned(tmp_path, toy32_dir, log
     alive = out / f".calibrate-new-{os.getppid()}-abcd"       # a live process's run: left alone
     alive.mkdir()
     Calibrator(effects="gain", plots=False).fit(toy32_dir, log_path).write(out)
-    left = sorted(p.name for p in out.iterdir() if p.name.startswith("."))
+    left = sorted(p.name for p in out.iterdir() if p.name.startswith(".") and p.name != LEDGER)
     assert left == [alive.name], left
     r, m = _run_id_of_set(out)
     assert r == m is not None
@@ -112,7 +113,7 @@ def test_a_set_replaces_the_whole_previous_set(tmp_path, toy32_dir, log_path, mo
     cal.write(out)
     assert not (out / "bundle").exists() and (out / "report.json").exists()
     assert sorted(p.name for p in out.iterdir()) == sorted(
-        n for n in OUTPUT_NAMES if n in ("report.json", "report.md", "diagnostics.json"))
+        [LEDGER, *(n for n in OUTPUT_NAMES if n in ("report.json", "report.md", "diagnostics.json"))])
     # other files the user keeps there are never touched
     (out / "notes.txt").write_text("mine")
     Calibrator(effects="gain", plots=False).fit(toy32_dir, log_path).write(out)
