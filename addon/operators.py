@@ -96,6 +96,33 @@ class LIGHTLOOP_OT_preview_lightmaps(bpy.types.Operator):
         return {"FINISHED"}
 
 
+class LIGHTLOOP_OT_false_colour(bpy.types.Operator):
+    """False-colour illuminance (lux) of the current frame: the room's surfaces in the viewport, and a picture with its scale in the image editor"""
+
+    bl_idname = "lightloop.false_colour"
+    bl_label = "False Colour"
+    bl_options = {"REGISTER", "UNDO"}
+
+    viewport: BoolProperty(name="Viewport", default=True,
+                           description="Also show it on the room's surfaces (the preview toggle undoes it)")
+
+    def execute(self, context):
+        from . import preview, runtime, scene as scene_mod
+
+        scene = context.scene
+        try:
+            bundle = runtime.get_bundle(scene)
+            if runtime.result_for(scene) is None:
+                runtime.run_scene(scene)   # the picture's commands are the run's keys
+            matched, _ = scene_mod.match_scene_fixtures(scene, bundle)
+            r = preview.show_false_colour(scene, bundle, set(matched.values()), viewport=self.viewport)
+        except Exception as e:
+            return _fail(self, scene, e, "false colour")
+        self.report({"INFO"}, f"Lightloop: false colour of frame {r['frame']} ({r['scale']}) in image "
+                              f"'{r['image']}'" + (f", on {r['surfaces']} surfaces" if r["surfaces"] else ""))
+        return {"FINISHED"}
+
+
 class LIGHTLOOP_OT_export_report(bpy.types.Operator):
     """Write the run's trace, summary, plots and a short report to a folder"""
 
@@ -119,10 +146,7 @@ class LIGHTLOOP_OT_export_report(bpy.types.Operator):
         try:
             if not self.directory:
                 raise AddonError("choose a folder to write the report to")
-            bundle = runtime.get_bundle(scene)
-            res = runtime.result_for(scene)
-            if res is None:
-                res, _ = runtime.run_scene(scene)
+            bundle, res = runtime.bundle_and_result(scene)
             fid = runtime.selected_fixture(scene, bundle)
             files = report.write_report(bpy.path.abspath(self.directory), bundle, res,
                                         runtime.settings_of(scene), preset_key=scene.lightloop.preset,
@@ -153,10 +177,7 @@ class LIGHTLOOP_OT_save_plot(bpy.types.Operator):
 
         scene = context.scene
         try:
-            bundle = runtime.get_bundle(scene)
-            res = runtime.result_for(scene)
-            if res is None:
-                res, _ = runtime.run_scene(scene)
+            bundle, res = runtime.bundle_and_result(scene)
             path = bpy.path.abspath(self.filepath)
             if not path.lower().endswith(".png"):
                 path += ".png"
@@ -278,14 +299,6 @@ class LIGHTLOOP_OT_bake(bpy.types.Operator):
 
 
 CLASSES = (LIGHTLOOP_OT_simulate, LIGHTLOOP_OT_preview_lightmaps, LIGHTLOOP_OT_export_report,
-           LIGHTLOOP_OT_save_plot, LIGHTLOOP_OT_bake)
+           LIGHTLOOP_OT_save_plot, LIGHTLOOP_OT_bake, LIGHTLOOP_OT_false_colour)
 
-
-def register():
-    for c in CLASSES:
-        bpy.utils.register_class(c)
-
-
-def unregister():
-    for c in reversed(CLASSES):
-        bpy.utils.unregister_class(c)
+register, unregister = bpy.utils.register_classes_factory(CLASSES)

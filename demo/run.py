@@ -24,7 +24,7 @@ from typing import Any, Callable
 
 from ..bundle import Bundle
 from . import experiments as X
-from . import metrics, pipeline, report, runs, shade, sweep, video
+from . import annual, metrics, pipeline, report, runs, shade, sweep, video
 from .state import State
 
 QUALITIES = ("draft", "preview", "final")
@@ -109,7 +109,7 @@ class Demo:
             t0 = time.perf_counter()
             runs.run_experiment(b, e, self.runs_dir, source=src, note=note, progress=self.say)
             done += 1
-            self.say(f"  {e.key:<12s} {e.label}  ({time.perf_counter() - t0:.1f} s)")
+            self.say(f"  {e.key:<12s} {e.weights_label}  ({time.perf_counter() - t0:.1f} s)")
             self.rebuild()
         return f"{done} runs on {b.room}"
 
@@ -125,7 +125,7 @@ class Demo:
     def sec_exp4(self) -> str:
         from . import exp4
 
-        b, src, note = self.bundle(X.EXP4["room"])
+        b, src, note = self.bundle(X.EXP4.room)
         res = exp4.run_exp4(b, self.runs_dir / "exp4", source=src, note=note, progress=self.say)
         return res
 
@@ -150,6 +150,9 @@ class Demo:
         b, src, note = self.bundle("conference-60")
         shade.run_shade(b, self.runs_dir / "shade", source=src, note=note, progress=self.say)
         return f"{len(shade.SHADE_TAUS)} screens x {len(shade.shade_weights())} settings"
+
+    def sec_annual(self) -> str:
+        return annual.run_annual_demo(self.runs_dir / "annual", progress=self.say)
 
 
 def run_demo(out: str | Path = "out", quality: str = "draft", only: Any = None,

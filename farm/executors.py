@@ -33,8 +33,24 @@ import threading
 from pathlib import Path
 from typing import Any, Callable, Protocol
 
+from .lifetime import child_env
+
 TASK_FN = "lightloop.farm.worker:run_task"
 OnDone = Callable[[dict[str, Any], dict[str, Any]], None]
+
+
+#: operating-system errors that a retry cannot mend (the same write fails the same way)
+_LASTING_OS_ERRORS = ("PermissionError", "IsADirectoryError", "NotADirectoryError",
+                      "FileExistsError")
+_LASTING_ERRNO = ("[Errno 13]", "[Errno 1]", "[Errno 28]", "[Errno 30]", "[Errno 36]",
+                  "[Errno 122]")  # EACCES, EPERM, ENOSPC, EROFS, ENAMETOOLONG, EDQUOT
+
+
+def lasting_os_error(error: str) -> bool:
+    """True when an outcome's ``error`` text is an operating-system refusal that a retry
+    cannot mend (permission denied, a read-only or full disk, a name too long): the runner
+    and Dask do not retry those."""
+    return error.split(":", 1)[0].strip() in _LASTING_OS_ERRORS or any(e in error for e in _LASTING_ERRNO)
 
 
 class WorkerStartError(RuntimeError):
@@ -109,7 +125,7 @@ class _Worker:
 
     def __init__(self, cmd: list[str], env: dict[str, str], log_path: Path, results: "queue.Queue"):
         r, w = os.pipe()
-        env = dict(env)
+        env = child_env(env)  # the worker exits if this process dies (farm/lifetime.py)
         env["LIGHTLOOP_RESULT_FD"] = str(w)
         log_path.parent.mkdir(parents=True, exist_ok=True)
         self.log_path = log_path

@@ -444,6 +444,62 @@ def task_daylight(task: dict[str, Any]) -> dict[str, Any]:
     return {"max_d": float(d.max()), "lightmap_mean": float(lm.mean())}
 
 
+def _patch_rows(scene: Any, p: dict[str, Any], q: dict[str, Any]) -> np.ndarray:
+    """The sensors' row (raw W/m^2, row 3m+k) in the scene's current light state, each sensor
+    read by its own model (``farm/sensor_render.py``) with the daylight sample counts, as a
+    daylight time's D row is: a coefficient and the basis it stands in for read alike."""
+    thr = q["sensor_adaptive_threshold"]
+    r = SR.read_sensors(scene, p["sensors"], frame=p["frame"], z_cam=p["z_cam"], groups=None,
+                        disc=(q["daylight_sensor_samples"], thr),
+                        probe=(q["daylight_probe_samples"], thr), cosine=False)
+    return r.row[:, 0, :].reshape(-1)
+
+
+def task_sky_patches(task: dict[str, Any]) -> dict[str, Any]:
+    """Daylight coefficients of sky patches: for each patch of the chunk, that patch of unit
+    radiance as the only light (``farm/skypatch.py``), the sensors' row read by their models
+    (raw W/m^2 per W/m^2/sr). Output ``rows`` (K, 3M) and ``patches`` (K,)."""
+    from . import render as R
+    from .skypatch import set_world_patch
+
+    p, q = task["params"], task["quality"]
+    scene = _open(task)
+    _configure(scene, task, samples=q["daylight_sensor_samples"], threshold=q["sensor_adaptive_threshold"])
+    _set_state(scene, p["room"], on=[], sun=None)
+    R.clear_lightgroups(scene)
+    rows = np.zeros((len(p["patches"]), 3 * len(p["sensors"])))
+    for i, pb in enumerate(p["patches"]):
+        set_world_patch(scene, pb["bounds"], north_deg=p["north_deg"])
+        rows[i] = _patch_rows(scene, p, q)
+    save_npz(task["outputs"][0], rows=rows, patches=np.array([pb["index"] for pb in p["patches"]]))
+    return {"patches": len(p["patches"]), "max": float(rows.max())}
+
+
+def task_sun_patches(task: dict[str, Any]) -> dict[str, Any]:
+    """Daylight coefficients of sun patches: for each of the chunk, the room's Sun lamp of
+    strength 1 W/m^2 (normal irradiance) at that sun-patch centre, no sky, the sensors' row
+    read by their models. Output ``rows`` (K, 3M) and ``patches`` (K,)."""
+    from . import render as R
+
+    p, q = task["params"], task["quality"]
+    room = p["room"]
+    scene = _open(task)
+    _configure(scene, task, samples=q["daylight_sensor_samples"], threshold=q["sensor_adaptive_threshold"])
+    _set_state(scene, room, on=[], sun=None)
+    R.clear_lightgroups(scene)
+    sun_ob = scene.objects.get(room.get("sun") or "")
+    if sun_ob is None:
+        raise RuntimeError("sun-patch task but the room has no 'lightloop_sun' lamp")
+    sun_ob.hide_render = False
+    rows = np.zeros((len(p["suns"]), 3 * len(p["sensors"])))
+    for i, sp in enumerate(p["suns"]):
+        R.set_sun(sun_ob, room_azimuth_deg=sp["room_azimuth_deg"], elevation_deg=sp["elevation_deg"],
+                  strength=1.0)
+        rows[i] = _patch_rows(scene, p, q)
+    save_npz(task["outputs"][0], rows=rows, patches=np.array([sp["index"] for sp in p["suns"]]))
+    return {"suns": len(p["suns"]), "max": float(rows.max())}
+
+
 def task_selftest(task: dict[str, Any]) -> dict[str, Any]:
     """A bpy-free task for runner tests: sleeps, optionally fails, writes a tiny file."""
     p = task.get("params", {})
@@ -463,6 +519,7 @@ def task_selftest(task: dict[str, Any]) -> dict[str, Any]:
 KINDS: dict[str, Callable[[dict[str, Any]], dict[str, Any]]] = {
     "build": task_build, "scan": task_scan, "lightmap": task_lightmap, "sensor_c": task_sensor_c,
     "angles": task_angles, "view_fixtures": task_view_fixtures, "daylight": task_daylight,
+    "sky_patches": task_sky_patches, "sun_patches": task_sun_patches,
     "selftest": task_selftest,
 }
 
@@ -547,6 +604,9 @@ def serve(inp=None, result_fd: int | None = None) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from .lifetime import exit_with_parent
+
+    exit_with_parent()  # a worker never outlives the farm process that started it
     argv = list(sys.argv[1:] if argv is None else argv)
     if "--" in argv:  # blender -b -P worker.py -- ARGS
         argv = argv[argv.index("--") + 1:]

@@ -22,15 +22,19 @@ key by key, in ``docs/controller.md``)::
     initial_u = [0.1, 0.1, 0.1]
     daylight = true
     steps = 144
+    law = "paper"                                # or "apg" (accelerated, docs/controller.md)
     [noise]
     std = 0.0
     seed = 1
     [energy]
     window = ["08:00", "20:00"]
-    baseline = "exp-1a.toml"
+    baseline = "exp1a.toml"
 
 Every key is checked: an unknown key is an error naming the key and the file with the
-closest known key; a value of the wrong type names the key and the expected type.
+closest known key; a value of the wrong type names the key and the expected type. The
+add-on's old lower-case weight names (``alpha_uc``, ``alpha_ub``, ``alpha_e``) are still
+read, with a ``FutureWarning`` naming the new key. The paper's experiments ship as
+``demo/scenarios/<key>.toml``, written from ``scenario/paper.py``.
 """
 
 from __future__ import annotations
@@ -39,10 +43,9 @@ import csv
 import datetime as _dt
 import difflib
 import io
-import json
 import math
 import re
-import tomllib
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -50,13 +53,14 @@ from typing import Any
 import numpy as np
 
 from ..bundle import (Bundle, BundleError, OutputError, UserError, atomic_write_files, find_fixture,
-                      load_bundle)
+                      json_dumps, load_bundle, read_toml)
 from ..controller.core import Weights
 from ..controller.energy import DEFAULT_WINDOW, parse_clock
-from ..controller.loop import Trace, seconds_from_times
+from ..controller.loop import LAWS, Trace, seconds_from_times
+from . import paper
+from .schedule import WEIGHT_KEYS, weights_per_step
 from .simulate import DEFAULT_INITIAL, DEFAULT_SETPOINT, simulate, time_axis
 
-WEIGHT_KEYS = Weights._fields
 
 
 class ScenarioError(UserError, ValueError):
@@ -86,10 +90,12 @@ class Scenario:
     step_seconds: float | None = None
     duration_s: float | None = None
     eta: float | None = None
+    law: str = "paper"
     noise_std: float = 0.0
     seed: int | None = None
     window: tuple[str, str] | None = DEFAULT_WINDOW
     baseline: str | None = None
+    annual: Any = None                 # scenario.annual.AnnualSettings from [annual]
 
     def resolve(self, rel: str) -> Path:
         """A path written in the scenario, relative to the scenario file's folder."""
@@ -104,9 +110,10 @@ _SCHEMA: dict[str, Any] = {
     "weights": {"alpha_Uc": "weight", "alpha_Ub": "weight", "alpha_E": "weight",
                 "schedule": "schedule"},
     "run": {"iterations": "posint", "initial_u": "rgb", "daylight": "bool", "steps": "posint",
-            "step_seconds": "posnum", "duration_s": "posnum", "eta": "posnum"},
+            "step_seconds": "posnum", "duration_s": "posnum", "eta": "posnum", "law": "law"},
     "noise": {"std": "nonneg", "seed": "seed"},
     "energy": {"window": "window", "baseline": "str"},
+    "annual": "annual",   # a table, checked key by key by scenario/annual.py
 }
 _SCHEDULE_KEYS = ("at_s", "at") + WEIGHT_KEYS
 _EXPECT = {
@@ -116,7 +123,31 @@ _EXPECT = {
     "posint": "an integer >= 1", "bool": "true or false", "posnum": "a number > 0",
     "nonneg": "a number >= 0", "int": "an integer", "seed": "an integer in [0, 2**63)",
     "window": "[\"HH:MM\", \"HH:MM\"] or \"all\"",
+    "law": " or ".join(f'"{x}"' for x in LAWS),
+    "annual": "a table [annual] (docs/climate.md)",
 }
+
+
+#: old spellings still read, with a FutureWarning naming the new key (the add-on's
+#: lower-case names, before one spelling was used everywhere)
+OLD_SPELLINGS = {"alpha_uc": "alpha_Uc", "alpha_ub": "alpha_Ub", "alpha_e": "alpha_E"}
+
+
+def _respell(path: Path, where: str, table: dict) -> dict:
+    """``table`` with the old spellings of its keys renamed, warning once per key."""
+    out = {}
+    for k, v in table.items():
+        new = OLD_SPELLINGS.get(k)
+        if new is not None:
+            if new in table:
+                raise _err(path, f"{where}.{k}", f"old spelling of '{where}.{new}', which is "
+                           "also given; keep only the new one")
+            warnings.warn(f"{path}: key '{where}.{k}' is the old spelling of '{where}.{new}'; "
+                          f"write '{new}' (the old name will stop working)", FutureWarning,
+                          stacklevel=3)
+            k = new
+        out[k] = v
+    return out
 
 
 def _err(path: Path, key: str, msg: str) -> ScenarioError:
@@ -137,12 +168,20 @@ def _is_num(v) -> bool:
 
 def _check(path: Path, key: str, kind: str, v):
     bad = _err(path, key, f"expected {_EXPECT[kind]}, got {v!r}")
+    if kind == "annual":
+        from .annual import parse_annual_table
+
+        return parse_annual_table(path, v, _check, _err, _unknown)
     if kind == "str":
         if not isinstance(v, str):
             raise bad
         return v
     if kind == "bool":
         if not isinstance(v, bool):
+            raise bad
+        return v
+    if kind == "law":
+        if v not in LAWS:
             raise bad
         return v
     if kind in ("posint", "int", "seed"):
@@ -184,6 +223,7 @@ def _check(path: Path, key: str, kind: str, v):
         out = []
         for i, ent in enumerate(v):
             k0 = f"{key}[{i}]"
+            ent = _respell(path, k0, ent)
             for k in ent:
                 if k not in _SCHEDULE_KEYS:
                     raise _unknown(path, k, _SCHEDULE_KEYS, prefix=f"{k0}.")
@@ -213,15 +253,13 @@ def load_scenario(path) -> Scenario:
     p = Path(path)
     if p.is_dir():
         raise ScenarioError(f"{p}: is a directory; give a scenario .toml file "
-                            "(e.g. demo/scenarios/exp-1a.toml)")
+                            "(e.g. demo/scenarios/exp1a.toml)")
     if not p.is_file():
-        raise ScenarioError(f"{p}: no such scenario file")
-    try:
-        raw = tomllib.loads(p.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as e:
-        raise ScenarioError(f"{p}: not valid TOML: {e}") from None
-    except UnicodeDecodeError as e:
-        raise ScenarioError(f"{p}: not UTF-8 text (byte {e.start}); save it as UTF-8 TOML") from None
+        new = paper.renamed(p.stem)
+        hint = (f"; the paper's scenario files are named by their key now: "
+                f"{p.with_name(new + '.toml')}" if new and p.with_name(new + ".toml").is_file() else "")
+        raise ScenarioError(f"{p}: no such scenario file{hint}")
+    raw = read_toml(p, ScenarioError)
     vals: dict[str, Any] = {}
     for k, v in raw.items():
         if k not in _SCHEMA:
@@ -230,6 +268,8 @@ def load_scenario(path) -> Scenario:
         if isinstance(spec, dict):
             if not isinstance(v, dict):
                 raise _err(p, k, f"expected a table [{k}], got {v!r}")
+            if k == "weights":
+                v = _respell(p, k, v)
             for kk, vv in v.items():
                 if kk not in spec:
                     raise _unknown(p, kk, list(spec), prefix=f"{k}.")
@@ -253,8 +293,10 @@ def load_scenario(path) -> Scenario:
         iterations=vals.get("run.iterations", 30), initial_u=vals.get("run.initial_u", DEFAULT_INITIAL),
         daylight=vals.get("run.daylight", True), steps=vals.get("run.steps"),
         step_seconds=vals.get("run.step_seconds"), duration_s=vals.get("run.duration_s"),
-        eta=vals.get("run.eta"), noise_std=vals.get("noise.std", 0.0), seed=vals.get("noise.seed"),
+        eta=vals.get("run.eta"), law=vals.get("run.law", "paper"),
+        noise_std=vals.get("noise.std", 0.0), seed=vals.get("noise.seed"),
         window=vals.get("energy.window", DEFAULT_WINDOW), baseline=vals.get("energy.baseline"),
+        annual=vals.get("annual"),
     )
 
 
@@ -279,21 +321,20 @@ def _toy_bundle(value: str) -> Bundle | None:
 
 def open_bundle(scn: Scenario, key: str, value: str) -> Bundle:
     """Load the bundle a scenario key names: a directory (relative to the file) or
-    ``toy`` / ``toy:NXxNY`` (the analytic toy room of :mod:`.toyroom`)."""
+    ``toy`` / ``toy:NXxNY`` (the analytic toy room of ``controller.toyroom``)."""
+    return _open(value, scn.resolve(value), f"{scn.path}: key '{key}' = {value!r}")
+
+
+def _open(value: str, path: Path, where: str) -> Bundle:
+    """A toy room or the bundle at ``path``; errors start with ``where`` (file and key, or flag)."""
     try:
         toy = _toy_bundle(value)
-    except ValueError as e:
-        raise ScenarioError(f"{scn.path}: key '{key}' = {value!r}: {e}") from None
-    if toy is not None:
-        return toy
-    p = scn.resolve(value)
-    try:
-        return load_bundle(p)
-    except BundleError as e:
-        raise ScenarioError(f"{scn.path}: key '{key}' = {value!r}: {e}") from None
+        return toy if toy is not None else load_bundle(path)
+    except (ValueError, BundleError) as e:
+        raise ScenarioError(f"{where}: {e}") from None
 
 
-def _setpoint(scn: Scenario, bundle: Bundle) -> np.ndarray:
+def setpoint_of(scn: Scenario, bundle: Bundle) -> np.ndarray:
     usp = np.tile(np.asarray(scn.setpoint_u, dtype=float), (bundle.n_fixtures, 1))
     for k, rgb in scn.setpoint_fixtures.items():
         try:
@@ -307,7 +348,7 @@ def _setpoint(scn: Scenario, bundle: Bundle) -> np.ndarray:
     return usp
 
 
-def _y_des(scn: Scenario, bundle: Bundle):
+def y_des_of(scn: Scenario, bundle: Bundle):
     if scn.y_des is None:
         return None
     y = np.asarray(scn.y_des, dtype=float)
@@ -320,17 +361,16 @@ def _y_des(scn: Scenario, bundle: Bundle):
                f"(3 per sensor of {bundle.room!r}), got {len(y)}")
 
 
-def weight_schedule_for(scn: Scenario, weights: Weights, schedule: list[dict],
-                        times: list[str], t_seconds: np.ndarray) -> np.ndarray:
-    """(T, 3) weights per step: the base weights, then each schedule entry (in time order)
-    sets its weights from its time on (``at_s``: seconds from the start; ``at``: the first
-    step at or after that local clock time)."""
-    T = len(t_seconds)
-    W = np.tile(np.asarray(weights, dtype=float), (T, 1))
-    starts = []
+def change_points(scn: Scenario, schedule: list[dict], times: list[str],
+                  t_seconds: np.ndarray) -> list[dict]:
+    """The schedule's entries as ``at_s`` change points (``scenario.schedule``): ``at_s`` is
+    seconds from the start; ``at`` ("HH:MM") is the start of the first step at or after that
+    local clock time (a time no step reaches never applies)."""
+    out = []
     for i, ent in enumerate(schedule):
+        ch = {k: v for k, v in ent.items() if k in WEIGHT_KEYS}
         if "at_s" in ent:
-            s = float(ent["at_s"])
+            ch["at_s"] = float(ent["at_s"])
         else:
             if not times:
                 raise _err(scn.path, f"weights.schedule[{i}].at", "this run has no clock "
@@ -339,18 +379,34 @@ def weight_schedule_for(scn: Scenario, weights: Weights, schedule: list[dict],
             clock = parse_clock(ent["at"])
             later = [t for t, iso in enumerate(times)
                      if _dt.datetime.fromisoformat(iso).time() >= clock]
-            s = float(t_seconds[later[0]]) if later else math.inf
-        starts.append((s, i, ent))
-    for s, _, ent in sorted(starts, key=lambda x: (x[0], x[1])):
-        rows = t_seconds >= s - 1e-9 * max(1.0, abs(s))
-        for j, k in enumerate(WEIGHT_KEYS):
-            if k in ent:
-                W[rows, j] = ent[k]
-    return W
+            ch["at_s"] = float(t_seconds[later[0]]) if later else math.inf
+        out.append(ch)
+    return out
+
+
+def time_grid(scn: Scenario, bundle: Bundle) -> tuple[int, list[str], float, np.ndarray]:
+    """``(n_steps, times, step_seconds, t_seconds)`` of the scenario's run on ``bundle``:
+    the bundle's daylight times, or ``[run] steps`` steps ``step_seconds`` apart
+    (``duration_s / steps`` when the duration is given); ``t_seconds`` from the start."""
+    step_seconds = scn.step_seconds
+    if scn.duration_s is not None:
+        step_seconds = scn.duration_s / scn.steps
+    try:
+        n_steps, times, dt = time_axis(bundle, scn.daylight, scn.steps, step_seconds)
+    except ValueError as e:
+        raise _err(scn.path, "run", str(e)) from None
+    t_sec = seconds_from_times(times) if times else np.arange(n_steps, dtype=float) * dt
+    return n_steps, times, dt, t_sec
+
+
+def weights_of(scn: Scenario, weights: Weights, schedule: list[dict], times: list[str],
+               t_seconds: np.ndarray) -> np.ndarray:
+    """(n_steps, 3) weights of the run: ``weights`` changed by the schedule's entries."""
+    return weights_per_step(weights, change_points(scn, schedule, times, t_seconds), t_seconds)
 
 
 def run_scenario(scn: Scenario, overrides: dict | None = None, *,
-                 _stack: tuple = ()) -> tuple[Trace, dict]:
+                 _stack: tuple = (), progress=None) -> tuple[Trace, dict]:
     """Run a scenario; ``overrides`` (e.g. from the command line) may set ``alpha_Uc``,
     ``alpha_Ub``, ``alpha_E`` (for the whole run: that weight's schedule entries are
     dropped), ``iterations``, ``bundle`` and ``plant`` (paths relative to the cwd). The
@@ -365,12 +421,12 @@ def run_scenario(scn: Scenario, overrides: dict | None = None, *,
         chain = " -> ".join(str(p) for p in _stack + (here,))
         raise _err(scn.path, "energy.baseline", f"baselines form a cycle: {chain}")
     if ov.get("bundle"):
-        bundle = _open_override(ov["bundle"], "--bundle")
+        bundle = open_override(ov["bundle"], "--bundle")
     else:
         bundle = open_bundle(scn, "bundle", scn.bundle)
     plant = None
     if ov.get("plant"):
-        plant = _open_override(ov["plant"], "--plant")
+        plant = open_override(ov["plant"], "--plant")
     elif scn.plant:
         plant = open_bundle(scn, "plant", scn.plant)
     model = open_bundle(scn, "model", scn.model) if scn.model else None
@@ -392,17 +448,10 @@ def run_scenario(scn: Scenario, overrides: dict | None = None, *,
         if not isinstance(iterations, int) or isinstance(iterations, bool) or iterations < 1:
             raise ScenarioError(f"--iterations: expected an integer >= 1, got {iterations!r}")
 
-    step_seconds = scn.step_seconds
-    if scn.duration_s is not None:
-        step_seconds = scn.duration_s / scn.steps
-    try:
-        n_steps, times, dt = time_axis(bundle, scn.daylight, scn.steps, step_seconds)
-    except ValueError as e:
-        raise _err(scn.path, "run", str(e)) from None
-    t_sec = seconds_from_times(times) if times else np.arange(n_steps) * dt
-    W = weight_schedule_for(scn, weights, schedule, times, t_sec)
-    usp = _setpoint(scn, bundle)
-    y_des = _y_des(scn, bundle)
+    n_steps, times, dt, t_sec = time_grid(scn, bundle)
+    W = weights_of(scn, weights, schedule, times, t_sec)
+    usp = setpoint_of(scn, bundle)
+    y_des = y_des_of(scn, bundle)
 
     baseline = None
     base_info = None
@@ -413,7 +462,8 @@ def run_scenario(scn: Scenario, overrides: dict | None = None, *,
         except ScenarioError as e:
             raise _err(scn.path, "energy.baseline", str(e)) from None
         room_ov = {k: ov[k] for k in ("bundle", "plant") if ov.get(k)}
-        baseline, bsum = run_scenario(base_scn, room_ov, _stack=_stack + (here,))
+        baseline, bsum = run_scenario(base_scn, room_ov, _stack=_stack + (here,),
+                                      progress=progress)
         base_info = {"path": str(bp), "name": base_scn.name,
                      "mean_power_w": bsum["energy"]["mean_power_w"]}
     try:
@@ -421,7 +471,8 @@ def run_scenario(scn: Scenario, overrides: dict | None = None, *,
             bundle, model=model, setpoint_u=usp, y_des=y_des, weights=W, iterations=iterations,
             initial_u=scn.initial_u, daylight=scn.daylight, steps=n_steps if not times else len(times),
             step_seconds=None if times else dt, noise_std=scn.noise_std, seed=scn.seed, plant=plant,
-            energy_window=scn.window, baseline=baseline, eta=scn.eta)
+            energy_window=scn.window, baseline=baseline, eta=scn.eta, law=scn.law,
+            progress=progress)
     except BundleError as e:
         raise ScenarioError(f"{scn.path}: {e}") from None
     if not all(np.all(np.isfinite(a)) for a in (trace.u, trace.y, trace.J)):
@@ -440,37 +491,14 @@ def run_scenario(scn: Scenario, overrides: dict | None = None, *,
     return trace, summary
 
 
-def _open_override(value: str, flag: str) -> Bundle:
-    try:
-        toy = _toy_bundle(value)
-    except ValueError as e:
-        raise ScenarioError(f"{flag} {value}: {e}") from None
-    if toy is not None:
-        return toy
-    try:
-        return load_bundle(value)
-    except BundleError as e:
-        raise ScenarioError(f"{flag} {value}: {e}") from None
+def open_override(value: str, flag: str) -> Bundle:
+    """The bundle a command-line flag names (relative to the current directory)."""
+    return _open(value, Path(value), f"{flag} {value}")
 
 
 # ---------------------------------------------------------------------------------------
 # outputs
 # ---------------------------------------------------------------------------------------
-def _jsonable(x):
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, (np.floating, float)):
-        v = float(x)
-        return v if math.isfinite(v) else None
-    if isinstance(x, np.integer):
-        return int(x)
-    if isinstance(x, np.ndarray):
-        return _jsonable(x.tolist())
-    return x
-
-
 def _ids(ids: list[str], n: int, prefix: str) -> list[str]:
     return list(ids) if len(ids) == n else [f"{prefix}{i}" for i in range(n)]
 
@@ -503,7 +531,7 @@ def write_outputs(trace: Trace, summary: dict, out_dir) -> Path:
     np.savez(buf, **{k: np.asarray(v) for k, v in arrays.items() if v is not None})
     try:
         atomic_write_files(out, {"trace.npz": buf.getvalue(),
-                                 "summary.json": json.dumps(_jsonable(summary), indent=1) + "\n",
+                                 "summary.json": json_dumps(summary),
                                  "trace.csv": trace_csv(trace, fids, sids)})
     except OutputError as e:
         raise ScenarioError(f"--out {out}: {e}") from None

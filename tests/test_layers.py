@@ -19,12 +19,16 @@ ROOT = Path(__file__).resolve().parents[1]
 #: package -> the packages of ours it may import ("" is the root package: ``__version__``)
 ALLOWED: dict[str, set[str]] = {
     "bundle": set(),
+    "climate": {"bundle"},
     "controller": {"bundle"},
     "sensor_models": {"bundle"},
-    "scenario": {"bundle", "controller", "sensor_models"},
-    "farm": {"", "bundle"},
-    "addon": {"", "bundle", "controller", "sensor_models", "scenario", "farm"},
-    "demo": {"", "bundle", "controller", "sensor_models", "scenario", "farm"},
+    "pictures": {"bundle"},
+    "scenario": {"bundle", "climate", "controller", "sensor_models"},
+    "farm": {"", "bundle", "climate"},
+    "addon": {"", "bundle", "climate", "controller", "sensor_models", "scenario", "farm", "pictures"},
+    "demo": {"", "bundle", "climate", "controller", "sensor_models", "scenario", "farm", "pictures"},
+    "serve": {"", "bundle", "controller", "sensor_models", "scenario"},
+    "bench": {"", "bundle", "controller", "serve"},
 }
 #: the only packages that may import bpy
 BPY_PACKAGES = {"addon", "farm"}
@@ -105,6 +109,7 @@ def test_no_package_imports_one_above_it():
 
 @pytest.mark.parametrize("where, line, why", [
     ("bundle/format.py", "from ..controller import core", "'bundle' imports 'controller'"),
+    ("climate/solar.py", "from ..farm import sun", "'climate' imports 'farm'"),
     ("controller/core.py", "from ..sensor_models import effects", "'controller' imports 'sensor_models'"),
     ("sensor_models/model.py", "    from ..controller.loop import run", "'sensor_models' imports 'controller'"),
     ("farm/plan.py", "import lightloop.controller.core", "'farm' imports 'controller'"),
@@ -128,3 +133,19 @@ def test_the_layer_test_fails_on_a_forbidden_import(tmp_path, where, line, why):
     target.write_text(text, encoding="utf-8")
     found = violations(tmp_path)
     assert len(found) == 1 and found[0].startswith(where) and why in found[0], found
+
+
+def test_docs_architecture_table_is_the_allowed_imports():
+    """docs/architecture.md's table of floors says what ALLOWED enforces, row for row."""
+    import re
+
+    rows = {}
+    for line in (ROOT / "docs" / "architecture.md").read_text(encoding="utf-8").splitlines():
+        m = re.match(r"\|\s*[\w ]+\|\s*`(\w+)/`\s*\|([^|]*)\|", line)
+        if m:
+            names = set(re.findall(r"`(\w+)`", m.group(2)))
+            rows[m.group(1)] = {"" if n == "lightloop" else n for n in names}
+    packages = {p for p in ALLOWED if p != "__init__"}
+    assert set(rows) == packages
+    for pkg in packages:
+        assert rows[pkg] == ALLOWED[pkg], pkg

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from lightloop.bundle import BundleError, load_bundle
+from lightloop.bundle import BundleError, load_bundle, save_bundle
 from lightloop.bundle.lightmaps import read_exr
 from lightloop.demo import images, metrics
 
@@ -15,13 +15,13 @@ def test_compose_is_the_weighted_sum_of_bases(toy_bundles):
 
     b = load_bundle(toy_bundles["conference-60"])
     basis = images.load_basis(b, kind="view")
-    assert basis is not None and basis.fixtures.shape[0] == b.n_fixtures
+    assert basis is not None and basis.n_fixtures == b.n_fixtures
     rng = np.random.default_rng(1)
     u = rng.random(3 * b.n_fixtures)
     t = 5  # a daylight step with a basis image (every 4th is a night "")
     # independent: read the EXRs listed in the manifest and sum by hand
     spec = b.extra["views"]["camera"]
-    want = np.zeros_like(basis.fixtures[0], dtype=float)
+    want = np.zeros_like(basis.fixture_image(0), dtype=float)
     for n, fid in enumerate(b.fixture_ids):
         img = oiio.ImageInput.open(str(b.path / spec["fixtures"][fid]))
         px = np.asarray(img.read_image(0, 0, 0, 3, "float"), float)
@@ -35,14 +35,6 @@ def test_compose_is_the_weighted_sum_of_bases(toy_bundles):
     # a night step ("" in the manifest) adds nothing
     np.testing.assert_allclose(images.compose(basis, u, 4), images.compose(basis, u, None),
                                rtol=1e-6)
-
-
-def test_srgb_mapping_is_monotone_and_standard():
-    x = np.linspace(0, 1, 256, dtype=np.float32)[None, :, None].repeat(3, axis=2)
-    s = images.to_srgb8(x, 1.0)[0, :, 0].astype(int)
-    assert s[0] == 0 and s[-1] == 255 and np.all(np.diff(s) >= 0)
-    # IEC 61966-2-1: linear 0.5 -> 0.7354 -> 188
-    assert images.to_srgb8(np.full((1, 1, 3), 0.5), 1.0)[0, 0, 0] == 188
 
 
 def test_missing_basis_image_names_the_fixture(toy_bundles, tmp_path):
@@ -88,43 +80,51 @@ def test_pareto_mask_against_brute_force():
     assert metrics.pareto_mask(P2).tolist() == [False] * 40 + [True]
 
 
-def test_paper_table(tmp_path):
+def test_demo_sections_come_from_the_paper_table():
+    """The demo runs the table's rows of Experiments 1-3, grouped by experiment, plus its own
+    parts; ``--only`` keeps the demo's order."""
     from lightloop.demo import experiments as X
+    from lightloop.scenario import paper
 
-    e = X.BY_KEY
-    assert [e[f"exp1e-{w}"].paper["pct_baseline"] for w in ("0.001", "0.01", "0.1", "1")] == [79, 83, 84, 85]
-    assert e["exp1b"].paper["pct_baseline"] == 78 and e["exp1f"].paper == {"pct_baseline": 63, "pct_full": 31}
-    assert e["exp1e-0.001"].paper["pct_full"] == 39
-    assert (e["exp2a"].paper["pct_baseline"], e["exp2b"].paper["pct_baseline"]) == (50, 55)
-    assert e["exp3"].paper == {"pct_baseline": 82, "pct_other": 19, "pct_full": 9}
-    assert e["exp2b"].weights == (1.0, 0.05, 0.0) and e["exp1f"].weights == (1.0, 0.001, 0.1)
+    assert [e.key for e in X.EXPERIMENTS] == [r.key for r in paper.RUNS if r.group != "exp4"]
+    assert X.EXP4 is paper.BY_KEY["exp4"]
+    for g in ("exp1", "exp2", "exp3"):
+        keys = [e.key for e in X.experiments_in(g)]
+        assert set(keys) >= {r.key for r in paper.runs_in(g)}
+        needed = {r.baseline for r in paper.runs_in(g)} | {r.other_baseline for r in paper.runs_in(g)}
+        assert needed - {None} <= set(keys)            # every baseline runs in its section
+    assert set(X.SECTIONS) == set(paper.GROUPS) | {"video", "sweep", "shade", "annual"}
     assert X.parse_only("video,exp1") == ("exp1", "video")
     with pytest.raises(ValueError, match="exp7"):
         X.parse_only("exp7")
 
 
-def test_scenario_files_agree_with_the_table():
-    """Where demo/scenarios/*.toml exist, their weights equal the demo's experiment table."""
-    import tomllib
-    from pathlib import Path
+@pytest.fixture(scope="module")
+def room60(tmp_path_factory):
+    """60 panels with ids F01..F60 (the paper's numbering), six daylight times."""
+    from lightloop.bundle import save_bundle
+    from lightloop.controller.toyroom import make_toy_bundle
 
+    return save_bundle(make_toy_bundle(10, 6, n_times=6, floor_res=10),
+                       tmp_path_factory.mktemp("r60") / "room60")
+
+
+@pytest.mark.parametrize("key", ["exp1b", "exp1e-0.001", "exp3"])
+def test_a_demo_run_is_lightloop_simulate_of_its_scenario_file(key, room60, tmp_path):
+    """The demo's run of a table row and ``lightloop simulate demo/scenarios/<key>.toml`` on
+    the same bundle are the same experiment: the same commands and readings at every step."""
+    from lightloop.bundle import load_bundle
     from lightloop.demo import experiments as X
+    from lightloop.demo import runs
+    from lightloop.scenario import paper
+    from lightloop.scenario.spec import load_scenario, run_scenario
 
-    d = Path(X.__file__).parent / "scenarios"
-    files = sorted(d.glob("*.toml")) if d.is_dir() else []
-    if not files:
-        pytest.skip("no scenario files shipped yet (demo/scenarios/*.toml)")
-    checked = 0
-    for f in files:
-        scn = tomllib.loads(f.read_text())
-        key = f.stem.lower().replace("_", "-").replace("exp-", "exp")
-        cand = [k for k in X.BY_KEY if k.replace("-", "") == key.replace("-", "")]
-        w = scn.get("weights", {})
-        if not cand or not {"alpha_Uc", "alpha_Ub", "alpha_E"} <= set(w):
-            continue
-        assert X.BY_KEY[cand[0]].weights == (w["alpha_Uc"], w["alpha_Ub"], w["alpha_E"]), f.name
-        checked += 1
-    assert checked or pytest.skip("no scenario file maps onto a demo experiment")
+    r = runs.run_experiment(load_bundle(room60), X.BY_KEY[key], tmp_path, source="injected",
+                            note="", progress=lambda s: None, make_images=False)
+    assert r.meta["notes"] == []                        # the paper's fixtures were all found
+    tr, _ = run_scenario(load_scenario(paper.SCENARIO_DIR / f"{key}.toml"), {"bundle": str(room60)})
+    np.testing.assert_array_equal(r.trace["u"], tr.u)
+    np.testing.assert_array_equal(r.trace["y"], tr.y)
 
 
 def test_room_images_use_the_denoised_display_copies_when_the_bake_made_them(toy_bundles, tmp_path):
@@ -150,10 +150,10 @@ def test_room_images_use_the_denoised_display_copies_when_the_bake_made_them(toy
     basis = images.load_basis(b, kind="view")
     assert basis.denoised
     i = b.fixture_ids.index(first)
-    np.testing.assert_allclose(basis.fixtures[i], 0.5 * raw, rtol=1e-6)
+    np.testing.assert_allclose(basis.fixture_image(i), 0.5 * raw, rtol=1e-6)
     second = b.fixture_ids[1 - i] if i < 2 else b.fixture_ids[0]
     j = b.fixture_ids.index(second)
-    np.testing.assert_allclose(basis.fixtures[j], read_exr(dst / cam["fixtures"][second])[0])
+    np.testing.assert_allclose(basis.fixture_image(j), read_exr(dst / cam["fixtures"][second])[0])
     images._CACHE.clear()
 
 
@@ -213,3 +213,73 @@ def test_darkest_sensor_finds_the_working_hours_minimum(tmp_path):
     run2 = metrics.Run("x", tmp_path, {}, {"y": y2, "u": np.zeros((3, 3)), "power_w": np.zeros(3)},
                        {"y_des": y_des, "hours": hours}, {})
     assert metrics.darkest_sensor(run2)["fraction"] == pytest.approx(1.0)
+
+
+@pytest.fixture(scope="module")
+def tiny_baked(tmp_path_factory):
+    """The built-in ``tiny`` room baked at draft (bpy): a floor of grey 0.5, a 0.5 m block."""
+    pytest.importorskip("bpy")
+    import io
+
+    from lightloop.farm import bake
+
+    return bake("tiny", tmp_path_factory.mktemp("tiny") / "tiny", quality="draft", workers=2,
+                progress=io.StringIO())
+
+
+@pytest.mark.bpy
+@pytest.mark.slow
+def test_floor_plan_from_the_atlas_agrees_with_the_sensors(tiny_baked):
+    """Independent physics: an ideal disc sensor over bare floor reads rho times the mean
+    illuminance of its disc, so the plan read from the lightmap atlas through the farm's
+    layout must give sensor_lux / mean(E_disc) = rho_floor = 0.5 (draft noise: 10 %)."""
+    from lightloop.bundle import reading_luminance
+
+    b = load_bundle(tiny_baked)
+    plan, why = images.plan_faces(b)
+    assert plan is not None, why
+    atlas = images.load_basis(b, "lightmap", denoised=False)
+    # the window: +x wall, centred 1.0 m along it (1.4 m up), 1.2 m wide: y = 0.4 .. 1.6
+    assert plan.windows == [(2.0, pytest.approx(0.4), 2.0, pytest.approx(1.6))]
+    checked = 0
+    for n, fid in enumerate(b.fixture_ids):
+        m = next(i for i, s in enumerate(b.sensors) if s.extra.get("fixture") == fid)
+        u = np.zeros(3 * b.n_fixtures)
+        u[3 * n:3 * n + 3] = 1.0
+        g = images.floor_plan(b, atlas, plan, u, None)
+        s = b.sensors[m]
+        X, Y = np.meshgrid(g.x, g.y)
+        disc = np.hypot(X - s.position[0], Y - s.position[1]) <= s.extra["disc_radius"]
+        if np.any(g.z[disc] != 0):   # the block's top is in this disc
+            assert np.nanmax(g.z[disc]) == pytest.approx(0.5)
+            continue
+        sensor_lux = reading_luminance(b.C[:, 3 * n:3 * n + 3].sum(axis=1))[m] * b.lux_per_unit
+        assert sensor_lux / np.mean(g.E[disc]) == pytest.approx(0.5, rel=0.10), fid
+        checked += 1
+    assert checked >= 3
+
+
+def test_the_video_takes_the_best_quality_views_baked_for_the_room(tmp_path):
+    """Two bakes of one room side by side: the final-quality one with the larger view wins;
+    another room, or other fixtures, never does."""
+    import json
+
+    from lightloop.controller.toyroom import make_toy_bundle
+    from lightloop.demo import video
+
+    def bake(name, quality, W, H, room="r", nx=2):
+        b = make_toy_bundle(nx, 1, n_times=4, room=room)
+        p = save_bundle(b, tmp_path / name)
+        man = json.loads((p / "manifest.json").read_text())
+        man["farm"] = {"quality": quality}
+        man["views"] = {"cam": {"resolution": [W, H], "fixtures": {}, "times": []}}
+        (p / "manifest.json").write_text(json.dumps(man))
+        return load_bundle(p)
+
+    draft = bake("r", "draft", 12, 8)
+    bake("r-final", "final", 48, 32)
+    bake("other-room", "final", 96, 64, room="q")
+    bake("other-fixtures", "final", 96, 64, nx=3)
+    best, note = video.best_view_bundle(draft)
+    assert best.path.name == "r-final" and "final quality" in note
+    assert video.best_view_bundle(best)[0].path.name == "r-final"
