@@ -22,7 +22,7 @@ from .jsonio import dumps as json_dumps
 from .jsonio import jsonable, read_toml
 from .outputs import claim_file, claim_files, claim_folder, refuse_inside_bundle
 from .views import (LUMINANCE_WEIGHTS, display_set, find_fixture, fixture_number,
-                    reading_luminance, sensor_of_fixture)
+                    reading_luminance, sensor_of_fixture, sensor_models_note)
 
 __all__ = ["OutputError", "atomic_write_bytes", "atomic_write_files", "atomic_write_text",
            "make_staging_dir", "swap_in_dir", "claim_file", "claim_files", "claim_folder",
@@ -30,5 +30,5 @@ __all__ = ["OutputError", "atomic_write_bytes", "atomic_write_files", "atomic_wr
            "TRANSPORT", "VERSION", "READABLE_VERSIONS", "DaylightCoefficients", "Workplane",
            "reinhart_patch_count", "Bundle", "BundleError", "Fixture", "Sensor", "load_bundle",
            "normalise", "save_bundle", "LUMINANCE_WEIGHTS", "display_set", "find_fixture",
-           "fixture_number", "reading_luminance", "sensor_of_fixture", "jsonable", "json_dumps",
+           "fixture_number", "reading_luminance", "sensor_of_fixture", "sensor_models_note", "jsonable", "json_dumps",
            "read_toml"]

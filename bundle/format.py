@@ -58,8 +58,10 @@ SENSOR_MODELS = {
                   "disc_radius of the point below the sensor (the reference paper's reading; "
                   "independent of the sensor's height and direction)",
 }
-#: labels written before the models existed: every such row is a floor-disc reading
-LEGACY_SENSOR_MODELS = {"ideal-disc": "floor_disc", "cosine": "floor_disc", "fisheye": "floor_disc"}
+#: labels written before the models existed: every such row is a floor-disc reading (the
+#: last, "calibrated", is what calibrate wrote into a calibrated bundle's sensors then)
+LEGACY_SENSOR_MODELS = {"ideal-disc": "floor_disc", "cosine": "floor_disc", "fisheye": "floor_disc",
+                        "calibrated": "floor_disc"}
 
 
 def sensor_row_model(label: str) -> str:

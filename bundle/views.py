@@ -7,6 +7,8 @@
 * :func:`fixture_number`, :func:`find_fixture` and :func:`sensor_of_fixture` are the one
   rule for "the paper's fixture 35" and "the sensor that watches a fixture", so the add-on,
   the scenario files and the report always pick the same fixture and sensor.
+* :func:`sensor_models_note` says in one sentence which model the sensors' rows hold
+  (``plane`` or the paper's ``floor_disc``), for every report that shows readings.
 
 Pure (NumPy + the standard library).
 """
@@ -92,3 +94,20 @@ def sensor_of_fixture(bundle: "Bundle", n: int) -> int:
     fp = np.asarray(bundle.fixtures[n].position, dtype=float)[:2]
     d = [float(np.hypot(*(np.asarray(s.position, dtype=float)[:2] - fp))) for s in bundle.sensors]
     return int(np.argmin(d))
+
+
+def sensor_models_note(bundle: "Bundle") -> str:
+    """One sentence naming the model behind the bundle's sensor rows and what it reads,
+    e.g. ``"sensor model: floor_disc (all 60 sensors): pi x the mean radiance ..."``; several
+    models are listed with their counts (``bundle.format.SENSOR_MODELS``)."""
+    from .format import SENSOR_MODELS, sensor_row_model
+
+    counts: dict[str, int] = {}
+    for s in bundle.sensors:
+        m = sensor_row_model(s.model)
+        counts[m] = counts.get(m, 0) + 1
+    if len(counts) == 1:
+        (m, n), = counts.items()
+        return f"sensor model: {m} (all {n} sensors): {SENSOR_MODELS.get(m, '?')}"
+    parts = [f"{m} ({n} sensors: {SENSOR_MODELS.get(m, '?')})" for m, n in sorted(counts.items())]
+    return "sensor models: " + "; ".join(parts)

@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from .. import __version__
-from ..bundle import BundleError, atomic_write_text, load_bundle, reading_luminance
+from ..bundle import BundleError, atomic_write_text, load_bundle, reading_luminance, sensor_models_note
 from ..pictures import bases, falsecolor, isolux
 from ..scenario.daylight import daylight_verdict
 from . import experiments as X
@@ -488,7 +488,10 @@ class Page:
                                   r.meta.get("bundle_source", "")), r)
         out = []
         for (room, note, src), r in sorted(first.items(), key=lambda kv: kv[0]):
-            out.append(f"<p class='note'>Room <b>{esc(room)}</b>: {esc(note)}{esc(setpoint_lux(r))}</p>")
+            b = self.bundle_of(r)
+            model = f" The {sensor_models_note(b)}." if b is not None else ""
+            out.append(f"<p class='note'>Room <b>{esc(room)}</b>: {esc(note)}{esc(setpoint_lux(r))}"
+                       f"{esc(model)}</p>")
         return "".join(out)
 
     # ---- sections ---------------------------------------------------------------------

@@ -28,7 +28,8 @@ from typing import Any, Callable
 import numpy as np
 
 from .. import __version__
-from ..bundle import Bundle, BundleError, UserError, atomic_write_text, load_bundle, reading_luminance
+from ..bundle import (Bundle, BundleError, UserError, atomic_write_text, load_bundle, reading_luminance,
+                      sensor_models_note)
 from ..pictures import bases, canvas, falsecolor, isolux, tonemap
 from ..scenario.daylight import daylight_verdict
 from . import images, metrics, plots
@@ -285,7 +286,9 @@ def sec_summary(pg: Page) -> str:
             "<th class='l'>daylight alone</th></tr>")
     verdicts = "".join(f"<p class='verdict'><b>{esc(r.label)}</b>: {esc(r.verdict['sentence'])}.</p>"
                        for r in pg.runs if r.verdict and r.verdict.get("most"))
-    notes = "".join(f"<li>{esc(r.label)}: {esc(r.dir)}; {esc(r.bundle_note)}</li>" for r in pg.runs)
+    notes = "".join(f"<li>{esc(r.label)}: {esc(r.dir)}; {esc(r.bundle_note)}"
+                    + (f"; {esc(sensor_models_note(r.bundle))}" if r.bundle is not None else "")
+                    + "</li>" for r in pg.runs)
     return (verdicts + f"<table>{head}{''.join(rows)}</table><p class='note'>Energy and setpoint "
             "error over each run's energy window (its working hours); setpoint error = "
             "||y - y_des|| / ||y_des|| per step, averaged. \"Daylight alone\": the working hours in "

@@ -98,12 +98,12 @@ def clear_sky(apparent_elevation_deg: np.ndarray | float,
     700 nm, sea-level pressure, precipitable water ``W`` cm); 0 at night.
 
     Solis scales with the extraterrestrial irradiance ``I0``; it is given the day's
-    ``I0 = 1367 E0(day)`` (``efficacy.extraterrestrial_irradiance``, Spencer's eccentricity
+    ``I0 = 1367 E0(day)`` (``climate.efficacy.extraterrestrial_irradiance``, Spencer's eccentricity
     factor: the same ``I0`` Perez's efficacies use), not pvlib's default fixed 1364 W/m^2
     (which is the annual mean: early July is 3.3 % below it, early January 3.4 % above)."""
     import pvlib
 
-    from .efficacy import extraterrestrial_irradiance
+    from ..climate.efficacy import extraterrestrial_irradiance
 
     el = np.atleast_1d(np.asarray(apparent_elevation_deg, dtype=float))
     i0 = np.broadcast_to(extraterrestrial_irradiance(day_of_year), el.shape)

@@ -657,7 +657,7 @@ def calibrated_bundle(bundle: Bundle, effects: list[dict], *, log_path=None,
                    "already permuted to it." if (wiring["fixtures"] or wiring["sensors"]) and
                    "address_swap" in baked else ""),
         "report": {k: v for k, v in (report or {}).items() if k in REPORT_KEYS[1:] or k == "run_id"}}
-    for s in b.sensors:
-        s.model = "calibrated" if effects else s.model
+    # each sensor keeps its row model (what its rows of C and D read, bundle.format.SENSOR_MODELS);
+    # the calibration itself is extra["calibration"] and the effects above
     b.path = None
     return b
