@@ -66,7 +66,11 @@ NAMED_COLOURS: dict[str, RGB] = {
 WALLS = ("-x", "+x", "-y", "+y")
 FIXTURE_KINDS = ("panel", "troffer", "can")
 FURNITURE_KINDS = ("box", "table", "chair")
-SENSOR_MODELS = ("ideal-disc", "cosine", "fisheye")
+# sensor models (what the farm bakes into the sensor's rows; bundle.format.SENSOR_MODELS):
+# "plane" (default) reads the illuminance on the sensor's own plane, "floor_disc" the paper's
+# downward disc; the older labels stay accepted as aliases
+SENSOR_MODELS = ("plane", "floor_disc")
+SENSOR_MODEL_ALIASES = {"ideal-disc": "floor_disc", "cosine": "plane", "fisheye": "plane"}
 
 # Default beam spread of Cycles' area light per kind (deg; 180 = Lambertian panel).
 DEFAULT_SPREAD = {"panel": 180.0, "troffer": 120.0, "can": 90.0}
@@ -178,7 +182,7 @@ class SensorSpec:
     id: str
     position: Vec3
     direction: Vec3 = (0.0, 0.0, -1.0)
-    model: str = "ideal-disc"
+    model: str = "plane"  # SENSOR_MODELS
     fov_deg: float = 180.0
     disc_radius: float = 0.15  # ideal sensor: radius (m) of the floor disc it averages
     fixture: str | None = None
@@ -405,7 +409,7 @@ SENSOR_SCHEMA = Schema(
     Field("direction", Vector(3, direction=True), (0.0, 0.0, -1.0)),
     Field("id", Id(), None),
     Field("position", Vector(3, length=True)),
-    Field("model", Text(SENSOR_MODELS), "ideal-disc"),
+    Field("model", Text((*SENSOR_MODELS, *SENSOR_MODEL_ALIASES)), "plane"),
     Field("fov_deg", Number(1.0, 180.0, unit="deg"), 180.0),
     Field("disc_radius", Number(0.0, lo_open=True, length=True), 0.15),
     Field("fixture", Anything(), None))
@@ -744,6 +748,7 @@ def _fixture(r: Reader, ft: dict, f: str, default_id: str) -> FixtureSpec:
 def _sensor(r: Reader, st: dict, f: str, default_id: str) -> SensorSpec:
     d = r.read(st, f, SENSOR_SCHEMA)
     fx = d.pop("fixture")
+    d["model"] = SENSOR_MODEL_ALIASES.get(d["model"], d["model"])
     return SensorSpec(**{**d, "id": d["id"] or default_id}, fixture=None if fx is None else str(fx))
 
 

@@ -80,9 +80,10 @@ def _room_blend(path, north):
 def _task(tmp_path, kind, key, items, north):
     q = get_quality("draft").to_json()
     q.update(daylight_sensor_samples=32, sensor_adaptive_threshold=0.0, max_bounces=1,
-             diffuse_bounces=0, daylight_transparent_bounces=0)
+             diffuse_bounces=0)
     frame = ortho_frame(ROOM.width, ROOM.depth, 0.03)
-    sensors = [{"id": f"S{i}", "position": [x, y, 0.0], "direction": [0, 0, -1], "disc_radius": 0.15}
+    sensors = [{"id": f"S{i}", "position": [x, y, 0.0], "direction": [0, 0, -1], "disc_radius": 0.15,
+                "model": "floor_disc"}
                for i, (x, y) in enumerate(SENSORS)]
     return {"id": kind, "kind": kind, "hash": "test", "outputs": [str(tmp_path / f"{kind}.npz")],
             "blend": str(tmp_path / "room.blend"), "quality": q,
