@@ -521,14 +521,15 @@ class Calibrator:
         self._check_fitted()
         return plant_from_bundle(self.bundle_ if self.bundle_ is not None else self.input_bundle_, **kw)
 
-    def write(self, out_dir: str | os.PathLike) -> Path:
+    def write(self, out_dir: str | os.PathLike, *, force: bool = False) -> Path:
         """Write report.json, report.md, diagnostics.json, the plots and bundle/ into
-        ``out_dir`` as one set (:func:`.outputs.write_outputs`); returns the folder."""
+        ``out_dir`` as one set (:func:`.outputs.write_outputs`); returns the folder.
+        ``force``: replace output files there that lightloop did not write (``--force``)."""
         from .outputs import write_outputs
 
         self._check_fitted()
         self._say("writing")
-        self.out_dir_ = write_outputs(self, out_dir, plots=self.plots)
+        self.out_dir_ = write_outputs(self, out_dir, plots=self.plots, force=force)
         return self.out_dir_
 
 

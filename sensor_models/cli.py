@@ -30,6 +30,9 @@ def add_commands(subparsers) -> None:
                         "plug-ins included)")
     c.add_argument("--blocks", type=int, default=9, help="time blocks for the train/held-out split")
     c.add_argument("--no-plots", action="store_true")
+    c.add_argument("--force", action="store_true",
+                   help="replace output files in --out that lightloop did not write (or that "
+                        "changed since); files of yours with other names are never touched")
     c.add_argument("-q", "--quiet", action="store_true",
                    help="print nothing on success (no progress either)")
     c.set_defaults(func=_calibrate)
@@ -127,7 +130,7 @@ def _calibrate(args) -> int:
                      progress=bar)
     try:
         cal.fit(args.bundle, args.log)
-        out = cal.write(args.out)
+        out = cal.write(args.out, force=args.force)
     finally:
         if bar is not None:
             bar.done()

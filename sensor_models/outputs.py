@@ -151,9 +151,9 @@ def _check_out(out: Path, src: Bundle) -> None:
     return None
 
 
-def _claim(out: Path) -> OutputSet:
+def _claim(out: Path, force: bool) -> OutputSet:
     return claim_files(out, [n for n in OUTPUT_NAMES if n != "bundle"], command="calibrate",
-                       force_flag=None, bundles=["bundle"])
+                       force=force, force_flag="--force", bundles=["bundle"])
 
 
 def _rebase_paths(extra: dict, src: Path | None, dest: Path) -> dict:
@@ -184,7 +184,7 @@ def _write_file(path: Path, data: bytes | str) -> None:
         os.fsync(fh.fileno())
 
 
-def write_outputs(cal: Calibrator, out_dir, *, plots: bool = True) -> Path:
+def write_outputs(cal: Calibrator, out_dir, *, plots: bool = True, force: bool = False) -> Path:
     """Write a fitted :class:`Calibrator`'s outputs into ``out_dir`` as one set."""
     out = Path(out_dir)
     src = cal.input_bundle_
@@ -194,7 +194,7 @@ def write_outputs(cal: Calibrator, out_dir, *, plots: bool = True) -> Path:
     except OSError as e:
         raise CalibrationError(f"--out {out}: cannot write there ({e.strerror or e}: "
                                f"{e.filename or out}); choose a folder you can write to") from None
-    claim = _claim(out)
+    claim = _claim(out, force)
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as e:

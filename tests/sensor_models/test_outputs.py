@@ -149,3 +149,22 @@ def test_an_unwritable_out_is_one_line(tmp_path, toy32_dir, log_path, capsys, mo
     err = capsys.readouterr().err
     assert "cannot write there (Permission denied" in err and str(target) in err
     assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+
+
+def test_a_users_file_is_refused_then_replaced_with_force(tmp_path, toy32_dir, log_path):
+    """A report.md the user wrote is never replaced silently: refused (naming --force), and
+    replaced only with force; the user's other files stay as they were."""
+    from lightloop.bundle import OutputError
+
+    out = tmp_path / "cal"
+    out.mkdir()
+    (out / "report.md").write_text("my own notes\n")
+    (out / "keep.txt").write_text("mine")
+    cal = Calibrator(effects="gain", plots=False).fit(toy32_dir, log_path)
+    with pytest.raises(OutputError, match="--force"):
+        cal.write(out)
+    assert (out / "report.md").read_text() == "my own notes\n" and not (out / "report.json").exists()
+    cal.write(out, force=True)
+    assert (out / "report.md").read_text() != "my own notes\n"
+    assert json.loads((out / "report.json").read_text())["run_id"]
+    assert (out / "keep.txt").read_text() == "mine"
