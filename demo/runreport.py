@@ -32,7 +32,7 @@ from ..bundle import (Bundle, BundleError, UserError, atomic_write_text, load_bu
                       sensor_models_note)
 from ..pictures import bases, canvas, falsecolor, isolux, tonemap
 from ..scenario.daylight import daylight_verdict
-from . import images, metrics, plots
+from . import images, laws, metrics, plots
 
 MARKER = ".lightloop-report"          # marks a folder this command wrote (so it may rewrite it)
 RUN_FILES = ("trace.npz", "summary.json")
@@ -449,6 +449,34 @@ def sec_falsecolor(pg: Page) -> str:
             f"lightmaps, {esc(ILLUMINANCE_SCALE.describe())}, isolines at EN 12464-1's steps; "
             "U0 over the floor less a 0.5 m wall band (EN 12464-1). Both from the raw bases "
             "(draft bakes are noisy per pixel). Each picture's numbers are in the NPZ beside it.</p>")
+
+
+@section("laws", "The paper's law and the accelerated one")
+def sec_laws(pg: Page) -> str:
+    """Both feedback laws on each run's own problem against each step's optimum
+    (:mod:`.laws`): the demo's runs bring ``laws.json``; otherwise it is computed once here
+    and kept in this report's folder."""
+    out = []
+    for i, r in enumerate(pg.runs):
+        d = laws.load_laws(r.dir) or laws.load_laws(pg.out / f"{pg.tag(i)}_laws")
+        if d is None and r.bundle is not None and "J" in r.trace and "weights" in r.trace:
+            try:
+                d = laws.compare_run_laws(r.bundle, r.summary, r.trace,
+                                          run_dir=_mkdir(pg.out / f"{pg.tag(i)}_laws"))
+                pg.files.append(f"{pg.tag(i)}_laws/{laws.FILE}")
+            except (ValueError, np.linalg.LinAlgError) as e:
+                out.append(f"<p class='note'>{esc(r.label)}: not compared ({esc(e)}).</p>")
+                continue
+        if d is None:
+            out.append(f"<p class='note'>{esc(r.label)}: not compared: {esc(r.bundle_note)}.</p>")
+        else:
+            out.append(laws.laws_html(d, r.label))
+    return "".join(out)
+
+
+def _mkdir(p: Path) -> Path:
+    p.mkdir(parents=True, exist_ok=True)
+    return p
 
 
 @section("files", "Files")

@@ -337,7 +337,7 @@ def run_annual(bundle: Bundle, *, weather: Weather | None = None,
                           "hour of the weather file")
     rows = np.flatnonzero(occ)
     Docc = D[rows]
-    N, M = bundle.n_fixtures, bundle.n_sensors
+    N = bundle.n_fixtures
     usp = np.tile(np.asarray(setpoint_u, dtype=float), N) if np.size(setpoint_u) == 3 \
         else np.asarray(setpoint_u, dtype=float).reshape(-1)
     if usp.shape != (3 * N,):

@@ -117,3 +117,30 @@ def test_simulate_help_offers_report(capsys):
     with pytest.raises(SystemExit):
         cli.main(["simulate", "--help"])
     assert "--report" in capsys.readouterr().out
+
+
+def test_the_laws_section_compares_both_laws_against_each_steps_optimum(tmp_path):
+    """An ill-conditioned room (6 x 4, every sensor sees the whole floor): the page's laws
+    table is the run's own problem (the run's law recomputed reproduces its trace's J), no
+    law beats the optimum (core.solve), and the accelerated law ends the day closer to it."""
+    from lightloop.demo import laws
+
+    b = make_toy_bundle(6, 4, n_times=24)
+    save_bundle(b, tmp_path / "ill")
+    _run(tmp_path, "ill", "ill", "a")
+    assert cli.main(["report", str(tmp_path / "a"), "--out", str(tmp_path / "rep")]) == 0
+    d = laws.load_laws(tmp_path / "rep" / "run1_laws")
+    assert d is not None and d["run_law"] == "paper" and d["iterations"] == 8
+    assert d["self_check"] < 1e-9                       # it is this run's problem
+    per = {k: np.asarray(v) for k, v in d["per_step"].items()}
+    for law in ("paper", "apg"):
+        assert np.all(per[law] >= per["J_opt"] - 1e-9 * (1 + per["J_opt"]))   # J* is the min
+        assert d["laws"][law]["day_ratio"] >= 1.0 - 1e-12
+    assert d["laws"]["apg"]["day_ratio"] < d["laws"]["paper"]["day_ratio"]
+    assert d["laws"]["apg"]["mean_excess"] < d["laws"]["paper"]["mean_excess"]
+    html = (tmp_path / "rep" / "index.html").read_text()
+    assert "id='laws'" in html
+    assert f"{d['laws']['paper']['day_ratio']:.4f}" in html and f"{d['laws']['apg']['day_ratio']:.4f}" in html
+    # a rebuild reads the kept comparison instead of recomputing it
+    assert cli.main(["report", str(tmp_path / "a"), "--out", str(tmp_path / "rep")]) == 0
+    assert laws.load_laws(tmp_path / "rep" / "run1_laws") == d
