@@ -19,7 +19,7 @@ from ..bundle import UserError, claim_folder
 from .client import BenchClient, BenchClientError
 from .controllers import BUILTIN
 from .leaderboard import write_leaderboard
-from .runner import run_controller
+from .runner import RunResult, run_controller
 from .server import ServerError, ServerProcess
 
 
@@ -83,27 +83,42 @@ def _bench(args) -> int:
     # the folder is refused before any run: in a bundle, unwritable, or holding files lightloop
     # did not write (bundle/outputs.py)
     claim = claim_folder(args.out, command="bench", marker="leaderboard.json", force=args.force)
+    results = run_bench(srv_args, factories, step=args.step)
+    with claim:
+        page = write_leaderboard(args.out, results)
+    print(f"wrote {page} (and leaderboard.json, one PNG per test case)", file=sys.stdout)
+    return 0
+
+
+def run_bench(server_args: list[str], factories: list, *, step: float | None = None,
+              steps_of: tuple[str, ...] = (), start_timeout: float = 120.0,
+              progress=lambda s: print(s, flush=True)) -> list[RunResult]:
+    """Start ``lightloop serve SERVER_ARGS`` on a free loopback port and run every controller
+    factory on every test case over HTTP; the server is stopped on return, always.
+
+    ``steps_of``: names of controllers whose results keep every command and reading at each
+    daylight step's end (:func:`.runner.run_controller`'s ``steps``). A server that does not
+    start or a refused request is a :class:`BenchError` saying why."""
     results = []
     try:
-        with ServerProcess(srv_args) as srv, BenchClient(srv.url) as client:
+        with ServerProcess(server_args, start_timeout=start_timeout) as srv, \
+                BenchClient(srv.url) as client:
             cases = [c["testcaseid"] for c in client.testcases()]
-            print(f"bench: server {srv.url}, test cases {', '.join(cases)}", flush=True)
+            progress(f"bench: server {srv.url}, test cases {', '.join(cases)}")
             for case in cases:
                 for f in factories:
-                    r = run_controller(client, case, f, step=args.step)
+                    r = run_controller(client, case, f, step=step,
+                                       steps=getattr(f, "name", None) in steps_of)
                     k = r.kpi
-                    print(f"  {case} / {r.controller}: {r.n_advances} advances in {r.wall_s:.1f} s; "
-                          f"{k['energy_kwh']:.3f} kWh ({_p(k['energy_pct_full'])} of full), "
-                          f"RMS rel. error {_g(k['rms_rel_error'])}", flush=True)
+                    progress(f"  {case} / {r.controller}: {r.n_advances} advances in {r.wall_s:.1f} s; "
+                             f"{k['energy_kwh']:.3f} kWh ({_p(k['energy_pct_full'])} of full), "
+                             f"RMS rel. error {_g(k['rms_rel_error'])}")
                     results.append(r)
     except ServerError as e:
         raise BenchError(str(e)) from None
     except BenchClientError as e:
         raise BenchError(f"a controller's request was refused: {e}") from None
-    with claim:
-        page = write_leaderboard(args.out, results)
-    print(f"wrote {page} (and leaderboard.json, one PNG per test case)", file=sys.stdout)
-    return 0
+    return results
 
 
 def _p(x) -> str:

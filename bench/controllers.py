@@ -10,7 +10,10 @@ room's bundle for the commissioning figures a real installer would measure) and 
   ``simulate``;
 * :class:`PIDimmer` -- per-fixture daylight harvesting, the common commercial scheme:
   each fixture dims its setpoint colour by a PI loop on its own sensor's luminance;
-* :class:`OnOff` -- per-fixture on/off switching with a deadband.
+* :class:`OnOff` -- per-fixture on/off switching with a deadband;
+* :class:`APGLaw` -- the same cost with ``controller.loop``'s accelerated projected
+  gradient (``law = "apg"``, docs/controller.md), one reading per update as the paper's law,
+  so with the tick as the step it reproduces ``simulate(law="apg")``.
 
 The commissioning figures (which sensor watches which fixture, a fixture's own
 contribution to its sensor) come from the bundle's ``C``: a real installer measures them
@@ -19,6 +22,7 @@ with a night-time step test; here the model stands in for that measurement.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -184,4 +188,53 @@ class OnOff(_PerFixture):
         return self.info.inputs(np.where(self.on[:, None], self.usp, 0.0).reshape(-1))
 
 
-BUILTIN = {c.name: c for c in (PaperLaw, PIDimmer, OnOff)}
+class APGLaw(PaperLaw):
+    """``law = "apg"`` as a client: FISTA with gradient restart (``loop._run_general``).
+
+    At reading ``k < K`` of step ``t`` (commands ``x_k``, reading ``y_k``) the gradient is
+    taken at the extrapolated point ``z = x_k + beta (x_k - x_(k-1))`` with the extrapolated
+    reading ``y_k + beta (y_k - y_(k-1))`` (exact for a plant linear in ``u`` within a step),
+    ``x_(k+1) = clip(z - eta_t g, 0, 1)``; momentum restarts at each step's first reading and
+    whenever ``g . (x_(k+1) - x_k) > 0``. The same arithmetic, in the same order, as the loop.
+    """
+
+    name = "apg"
+    label = "accelerated projected gradient (law = apg)"
+
+    def __init__(self, info: CaseInfo):
+        super().__init__(info)
+        self._restart()
+
+    def _restart(self) -> None:
+        self.x_prev = self.y_prev = None
+        self.tm, self.beta = 1.0, 0.0
+
+    def compute(self, state: dict) -> dict:
+        j = self.grid.tick_at(state["time"])
+        if j is not None:
+            t, k = self.grid.split(j)
+            if k == 0:
+                self._restart()
+            if k < self.grid.K:
+                self.u = self._update(self.u, self.info.readings(state), t)
+        return self.info.inputs(self.u)
+
+    def _update(self, u: np.ndarray, y: np.ndarray, t: int) -> np.ndarray:
+        law, eta, beta = self.law, self.law.etas[t], self.beta
+        if beta > 0.0:
+            z, yz = u + beta * (u - self.x_prev), y + beta * (y - self.y_prev)
+        else:
+            z, yz = u, y
+        g = law.gradient(z, yz, t)
+        u_new = np.clip(z - eta * g, 0.0, 1.0)
+        if beta > 0.0 and float(g @ (u_new - u)) > 0.0:  # restart: momentum points uphill
+            self.tm = 1.0
+            u_new = np.clip(u - eta * law.gradient(u, y, t), 0.0, 1.0)
+        t_new = 0.5 * (1.0 + math.sqrt(1.0 + 4.0 * self.tm * self.tm))
+        self.beta = (self.tm - 1.0) / t_new
+        self.x_prev, self.y_prev = u, y
+        self.tm = t_new
+        return u_new
+
+
+BUILTIN = {c.name: c for c in (PaperLaw, PIDimmer, OnOff, APGLaw)}

@@ -85,7 +85,15 @@ def leaderboard_json(results: list[RunResult]) -> dict:
                      for r in results]}
 
 
-def _table(runs: list[RunResult]) -> str:
+def runs_from_json(data: dict) -> list[RunResult]:
+    """The runs of a ``leaderboard.json`` (as :func:`leaderboard_json` wrote them; no series)."""
+    return [RunResult(testcase=r["testcase"], controller=r["controller"], label=r["label"],
+                      kpi=dict(r["kpi"]), n_advances=int(r["n_advances"]), wall_s=float(r["wall_s"]))
+            for r in data["runs"]]
+
+
+def kpi_table(runs: list[RunResult]) -> str:
+    """The HTML KPI table of one test case's runs, formatted from their numbers (best in bold)."""
     best = {}
     for k, _, _ in COLUMNS:
         vals = [r.kpi.get(k) for r in runs if r.kpi.get(k) is not None]
@@ -105,7 +113,7 @@ def _table(runs: list[RunResult]) -> str:
 
 def render_html(results: list[RunResult], pngs: dict[str, str], note: str = "") -> str:
     cases = list(dict.fromkeys(r.testcase for r in results))
-    parts = [f"<h2>{html.escape(c)}</h2>" + _table([r for r in results if r.testcase == c])
+    parts = [f"<h2>{html.escape(c)}</h2>" + kpi_table([r for r in results if r.testcase == c])
              + f'<p><img src="{html.escape(pngs[c])}" alt="{html.escape(c)} plots"></p>'
              for c in cases]
     return f"""<!doctype html>

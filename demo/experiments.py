@@ -21,7 +21,7 @@ EXPERIMENTS: tuple[Experiment, ...] = tuple(r for r in paper.RUNS if r.group != 
 BY_KEY: dict[str, Experiment] = {e.key: e for e in EXPERIMENTS}
 
 #: Sections of the demo, in the order they run (see docs/demo.md, "Order").
-SECTIONS = ("exp4", "annual", "exp1", "exp3", "video", "sweep", "shade", "exp2")
+SECTIONS = ("exp4", "annual", "exp1", "exp3", "video", "sweep", "shade", "exp2", "bench")
 #: The experiment the video shows (the paper's recommended design, Exp-1e with aUb = 0.001).
 VIDEO_EXPERIMENT = "exp1e-0.001"
 SECTION_TITLES = {
@@ -30,6 +30,7 @@ SECTION_TITLES = {
     "sweep": "Weight sweep: energy vs non-uniformity vs setpoint error",
     "shade": "Daylight what-if: Exp-1e with the daylight scaled",
     "annual": ANNUAL_TITLE,
+    "bench": "Test bench: the example controllers through lightloop serve",
 }
 
 #: Weight sweep grid (alpha_Uc fixed at 1 as in Exp-1d..1f).

@@ -25,7 +25,8 @@ from ..bundle import BundleError, atomic_write_text, load_bundle, reading_lumina
 from ..pictures import bases, falsecolor, isolux
 from ..scenario.daylight import daylight_verdict
 from . import experiments as X
-from . import annual, images, metrics, plots
+from ..bench.leaderboard import kpi_table, runs_from_json
+from . import annual, bench, images, metrics, plots
 from .shade import SHADE_A_UB, load_shade, shade_objectives
 from .state import load_state
 from .sweep import load_sweep, sweep_objectives
@@ -410,12 +411,13 @@ class Page:
     def run_sources(self, r: metrics.Run) -> list[Path]:
         return [r.dir / "trace.npz", r.dir / "demo.npz", r.dir / "meta.json"]
 
-    def findings_html(self, items: list[tuple[str, bool]]) -> str:
+    def findings_html(self, items: list[tuple[str, bool]],
+                      title: str = "The paper's findings, checked on our traces") -> str:
         if not items:
             return ""
         li = "".join(f"<li class='{'ok' if ok else 'bad'}'>{'&#10003;' if ok else '&#10007;'} "
                      f"{esc(t)}</li>" for t, ok in items)
-        return f"<h3>The paper's findings, checked on our traces</h3><ul>{li}</ul>"
+        return f"<h3>{esc(title)}</h3><ul>{li}</ul>"
 
     def run_block(self, r: metrics.Run) -> str:
         """Images at 07:00 / 14:00 (room superposition + ceiling plan) and the focus plot."""
@@ -762,6 +764,62 @@ class Page:
         self.summary.append(("annual", st, figure))
         return "\n".join(h + [body])
 
+    def sec_bench(self) -> str:
+        d = self.out / "runs" / "bench"
+        got = bench.load_bench(d)
+        h, st = self.batch_head("bench", got is not None)
+        if got is None:
+            return "\n".join(h)
+        board, meta, steps = got
+        runs = runs_from_json(board)
+        phi = next((r.kpi["below_fraction"] for r in runs if r.kpi.get("below_fraction") is not None), None)
+        per = "; ".join(f"{esc(r.label)} {r.n_advances} advances in {r.wall_s:.1f} s" for r in runs)
+        h.append(f"<p class='note'>Room <b>{esc(meta.get('room', ''))}</b>: {esc(meta.get('bundle_note', ''))}. "
+                 f"<code>{esc(meta.get('server', 'lightloop serve'))}</code> served one test case, "
+                 f"the paper's recommended design ({esc(X.BY_KEY[meta['experiment']].name)}, scenario "
+                 f"<a href='{_rel(self.out, d / meta['scenario'])}'>{esc(meta['scenario'])}</a>, "
+                 "from the paper's table), and each controller drove the whole day through its HTTP "
+                 f"API from a separate process, one request per tick of the law ({meta['iterations']} "
+                 f"updates and one end-of-step reading per daylight step, {meta['n_steps']} steps): "
+                 f"{per}; {meta['seconds']:.0f} s in all on this machine.</p>")
+        for case in dict.fromkeys(r.testcase for r in runs):
+            h.append(kpi_table([r for r in runs if r.testcase == case]))
+            png = d / f"{case}.png"
+            if png.is_file():
+                h.append(f"<img src='{_rel(self.out, png)}' alt='{esc(case)} power and setpoint error'>")
+        h.append("<p class='note'>Lower is better in every column; the best is bold. Energy over the "
+                 "day (kWh, and % of every fixture at full); RMS relative setpoint error "
+                 "||y - y_des|| / ||y_des|| over the readings; hours the worst sensor reads below "
+                 f"{fmt(100 * phi if phi is not None else None)} % of its setpoint's luminance; neighbour brightness and colour spreads; the largest command jump "
+                 "between two requests and the number above 0.1 (flicker-like switching); the "
+                 "controller's time per step includes the HTTP round trip. Formulas: docs/serve.md, "
+                 "\"KPIs\". Computed from "
+                 f"<a href='{_rel(self.out, d / 'leaderboard.json')}'>leaderboard.json</a>; the bench's "
+                 f"own page: <a href='{_rel(self.out, d / 'index.html')}'>leaderboard</a>.</p>")
+        cmp = bench.law_vs_simulate(steps, self.runs.get(meta["experiment"]))
+        if cmp is None:
+            h.append(f"<p class='note'>No in-process run of {esc(meta['experiment'])} to compare with "
+                     "(run the demo's Experiment 1).</p>")
+        elif not cmp["steps"]:
+            h.append(self.findings_html([(f"The paper's law through the server and the in-process run of "
+                                          f"{meta['experiment']} differ in shape ({cmp['shape']}).", False)],
+                                        "Checked on the saved runs"))
+        else:
+            h.append(self.findings_html([(
+                f"The paper's law through the server (an external client, {meta['iterations'] + 1} HTTP "
+                f"requests per daylight step) equals the demo's own in-process run of "
+                f"{meta['experiment']} (scenario.simulate) to float rounding: over {cmp['steps']} steps the "
+                f"largest command difference is {cmp['du']:.1e} and the largest reading difference "
+                f"{cmp['dy_rel']:.1e} of the largest reading.", cmp["match"])],
+                "Checked on the saved runs"))
+        by = {r.controller: r.kpi for r in runs}
+        self.summary.append(("bench", st, ", ".join(
+            f"{c} {by[c]['energy_pct_full']:.0f} % of full, RMS err {by[c]['rms_rel_error']:.3f}"
+            for c in ("paper_law", "pi", "onoff") if c in by and by[c].get("energy_pct_full") is not None
+            and by[c].get("rms_rel_error") is not None)
+            + (f"; law = simulate to {cmp['du']:.0e}" if cmp and cmp.get("steps") else "")))
+        return "\n".join(h)
+
     def header(self) -> str:
         s = self.state
         li = []
@@ -845,6 +903,8 @@ def build_report(out: str | Path) -> Path:
             body.append(pg.sec_shade())
         elif sec == "annual":
             body.append(pg.sec_annual())
+        elif sec == "bench":
+            body.append(pg.sec_bench())
     text = pg.header() + "\n".join(body) + "\n</body></html>\n"
     path = pg.rep / "index.html"
     atomic_write_text(path, text)

@@ -6,7 +6,9 @@ Order (chosen so that something real is on the page within minutes, see docs/dem
 2. smart-space (12 fixtures, no windows: the quickest bake) -> Experiment 4;
 3. conference-60 (the big bake) -> Experiment 1, Experiment 3, the video, the weight sweep,
    the daylight what-if (screen shades);
-4. conference-16 -> Experiment 2.
+4. conference-16 -> Experiment 2;
+5. conference-60 again -> the test bench: the example controllers through a real
+   ``lightloop serve`` (about a minute; last, so the page has every experiment first).
 
 Bundles live in ``out/bundles/<room>`` and are reused by the farm's content-hash cache on the
 next run. After every experiment the run is saved under ``out/runs/<key>`` and the report
@@ -24,7 +26,7 @@ from typing import Any, Callable
 
 from ..bundle import Bundle
 from . import experiments as X
-from . import annual, metrics, pipeline, report, runs, shade, sweep, video
+from . import annual, bench, metrics, pipeline, report, runs, shade, sweep, video
 from .state import State
 
 QUALITIES = ("draft", "preview", "final")
@@ -129,13 +131,18 @@ class Demo:
         res = exp4.run_exp4(b, self.runs_dir / "exp4", source=src, note=note, progress=self.say)
         return res
 
-    def sec_video(self) -> str:
-        key = X.VIDEO_EXPERIMENT
+    def saved_run(self, key: str) -> tuple[metrics.Run, Bundle, str, str]:
+        """Experiment ``key``'s saved run on this demo's bundle (run now if absent or made
+        from another bundle), and the bundle with its source and note."""
         e = X.BY_KEY[key]
         b, src, note = self.bundle(e.room)
         r = metrics.load_run(self.runs_dir / key)
         if r is None or r.meta.get("bundle_path") != (str(b.path) if b.path else None):
             r = runs.run_experiment(b, e, self.runs_dir, source=src, note=note, progress=self.say)
+        return r, b, src, note
+
+    def sec_video(self) -> str:
+        r, b, _, _ = self.saved_run(X.VIDEO_EXPERIMENT)
         m = video.make_video(r, b, self.runs_dir / "video", progress=self.say,
                              max_frames=self.video_frames)
         return f"{m['frames']} frames ({m['source']})"
@@ -154,6 +161,17 @@ class Demo:
     def sec_annual(self) -> str:
         return annual.run_annual_demo(self.runs_dir / "annual", progress=self.say)
 
+    def sec_bench(self) -> str:
+        # the in-process run that the paper's law through the server is compared with
+        r, b, src, note = self.saved_run(bench.EXPERIMENT)
+        msg = bench.run_bench_demo(b, self.runs_dir / "bench", source=src, note=note,
+                                   progress=self.say)
+        got = bench.load_bench(self.runs_dir / "bench")
+        cmp = bench.law_vs_simulate(got[2], r) if got else None
+        if cmp and cmp.get("steps"):
+            msg += f"; paper's law vs simulate: max |du| {cmp['du']:.1e}"
+        return msg
+
 
 def run_demo(out: str | Path = "out", quality: str = "draft", only: Any = None,
              workers: int | None = None, bundles: dict[str, Any] | None = None,
@@ -161,7 +179,7 @@ def run_demo(out: str | Path = "out", quality: str = "draft", only: Any = None,
              video_frames: int | None = None) -> DemoResult:
     """Run the demo; ``bundles`` maps room name -> Bundle or bundle dir to skip baking it.
 
-    ``only`` is a comma list or sequence of ``exp1,exp2,exp3,exp4,sweep,shade,video``;
+    ``only`` is a comma list or sequence of ``exp1,exp2,exp3,exp4,annual,sweep,shade,video,bench``;
     ``video_frames`` caps the number of video frames (tests).
     """
     if quality not in QUALITIES:

@@ -26,7 +26,8 @@ ALLOWED: dict[str, set[str]] = {
     "scenario": {"bundle", "climate", "controller", "sensor_models"},
     "farm": {"", "bundle", "climate"},
     "addon": {"", "bundle", "climate", "controller", "sensor_models", "scenario", "farm", "pictures"},
-    "demo": {"", "bundle", "climate", "controller", "sensor_models", "scenario", "farm", "pictures"},
+    "demo": {"", "bundle", "climate", "controller", "sensor_models", "scenario", "farm", "pictures",
+             "bench"},
     "serve": {"", "bundle", "controller", "sensor_models", "scenario"},
     "bench": {"", "bundle", "controller", "serve"},
 }

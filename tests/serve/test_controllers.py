@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from lightloop.bench.client import BenchClient
-from lightloop.bench.controllers import CaseInfo, OnOff, PaperLaw, PIDimmer
+from lightloop.bench.controllers import APGLaw, CaseInfo, OnOff, PaperLaw, PIDimmer
 from lightloop.bench.runner import run_controller
 from lightloop.bench.server import ServerProcess
 from lightloop.serve.testcase import TestCase
@@ -57,6 +57,21 @@ def test_the_papers_law_as_a_client_equals_simulate(server, scenarios, which):
     # in BLAS, whose sums depend on its threads and kernels (the server runs one thread)
     assert np.abs(U - ref.u).max() <= 1e-12
     assert np.abs(Y - ref.y).max() <= 1e-12 * np.abs(ref.y).max()
+
+
+def test_the_accelerated_law_as_a_client_equals_simulate_apg(server, scenarios):
+    """law = "apg" through the server, one reading per update, is simulate(law="apg") on
+    the general path (every plant) entry for entry, to float rounding."""
+    case = TestCase.from_scenario(scenarios["small"])
+    with BenchClient(server.url) as c:
+        r = run_controller(c, "small", APGLaw, steps=True)
+    ref, _ = simulate_case(case, law="apg", record_iterations=True)
+    paper, _ = simulate_case(case, record_iterations=True)
+    U, Y = r.series["u_steps"], r.series["y_steps"]
+    assert U.shape == ref.u.shape and r.controller == "apg"
+    assert np.abs(U - ref.u).max() <= 1e-12
+    assert np.abs(Y - ref.y).max() <= 1e-12 * np.abs(ref.y).max()
+    assert np.abs(U - paper.u).max() > 1e-6  # a different law: the comparison can fail
 
 
 def test_three_controllers_run_a_day_and_the_bench_writes_the_leaderboard(scenarios, tmp_path):
