@@ -7,6 +7,7 @@ the leaderboard page (:mod:`.leaderboard`) into ``DIR`` (default ``out/report/be
 A controller is a built-in name (:data:`.controllers.BUILTIN`) or ``FILE.py:CLASS``, a class
 of yours whose ``__init__(info)`` takes a :class:`.controllers.CaseInfo` and whose
 ``compute(state) -> inputs`` answers each state (docs/serve.md, "Your controller").
+:func:`run_bench` is the server-and-runs part alone (the demo's ``bench`` section calls it).
 """
 
 from __future__ import annotations

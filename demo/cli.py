@@ -90,13 +90,14 @@ def add_commands(subparsers) -> None:
     p = subparsers.add_parser(
         "demo", help="reproduce the paper's experiments end to end and write an HTML report",
         description="Bake the built-in rooms (cached), run the paper's experiment series, a weight "
-                    "sweep and a day-long video, and write OUT/report/index.html (it fills in as "
+                    "sweep, a day-long video and the test bench (the example controllers through "
+                    "lightloop serve), and write OUT/report/index.html (it fills in as "
                     "experiments finish).")
     p.add_argument("--out", default="out", help="output folder (default: out)")
     p.add_argument("--quality", default="draft", help="bake quality: draft|preview|final "
                    "(default draft: whole demo < 25 min cold on 2 cores; higher = less noise)")
     p.add_argument("--only", default=None,
-                   help="comma list of parts: exp1,exp2,exp3,exp4,annual,sweep,shade,video (default: all)")
+                   help="comma list of parts: exp1,exp2,exp3,exp4,annual,sweep,shade,video,bench (default: all)")
     p.add_argument("--workers", type=int, default=None, help="bake worker processes")
     p.add_argument("--force", action="store_true",
                    help="write into an --out folder that holds files lightloop did not write")

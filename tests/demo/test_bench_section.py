@@ -117,3 +117,10 @@ def test_a_server_that_cannot_start_fails_the_section_not_the_demo(toy_bundles, 
     assert "still running" not in page  # the demo finished and rebuilt the page
     assert not (out / "runs" / "bench" / "meta.json").exists()
     assert Path(out / "runs" / bench.EXPERIMENT / "meta.json").exists()  # the in-process run stays
+
+
+def test_only_bench_is_a_part_in_the_demos_order():
+    from lightloop.demo import experiments as X
+
+    assert X.parse_only("bench,exp4") == ("exp4", "bench") and X.SECTIONS[-1] == "bench"
+    assert "bench" in X.SECTION_TITLES

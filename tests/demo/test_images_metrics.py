@@ -93,7 +93,7 @@ def test_demo_sections_come_from_the_paper_table():
         assert set(keys) >= {r.key for r in paper.runs_in(g)}
         needed = {r.baseline for r in paper.runs_in(g)} | {r.other_baseline for r in paper.runs_in(g)}
         assert needed - {None} <= set(keys)            # every baseline runs in its section
-    assert set(X.SECTIONS) == set(paper.GROUPS) | {"video", "sweep", "shade", "annual"}
+    assert set(X.SECTIONS) == set(paper.GROUPS) | {"video", "sweep", "shade", "annual", "bench"}
     assert X.parse_only("video,exp1") == ("exp1", "video")
     with pytest.raises(ValueError, match="exp7"):
         X.parse_only("exp7")
