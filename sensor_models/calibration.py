@@ -293,7 +293,7 @@ class Calibrator:
             fitter.mask = None  # judged on every reading
             judged = trust.assess(fitter, written, info=info, z_threshold=self.z_threshold,
                                   min_size=min_size, probes={p["name"]: p["params"] for p in sel.probes},
-                                  progress=lambda st, ef: self._say(st, ef))
+                                  noise_sigma=floor.sigma, progress=lambda st, ef: self._say(st, ef))
             judged_by.update({j["name"]: j for j in judged})
             keep = [j["name"] for j in judged if j["verdict"] == "confirmed"]
             if len(keep) == len(judged):

@@ -24,7 +24,11 @@ For every effect e of a fitted model (docs/calibration.md, "Trust per effect"):
   and more than 2 % of its own size, its parameters depend on which part of the log they
   were fitted to -- a correct effect, fitted on thousands of readings either way, agrees
   with itself far better than that -- so it
-  is absorbing part of a problem it does not describe (a wiring swap bent into gains). An
+  is absorbing part of a problem it does not describe (a wiring swap bent into gains) --
+  unless the whole model already predicts the held-out readings to the noise floor
+  (held-out RMSE <= 1.1 sigma_floor): then nothing is left that it could be absorbing, and
+  the halves differ only along a direction the data barely fix (a crosstalk diagonal traded
+  against an angular exponent moves each half's prediction by about sigma, harmlessly). An
   effect confined to a time window (``occlusion``) is judged where it acts instead (a half
   may not see it): the residual inside its window on its sensor must be no larger than
   1.5 x that sensor's residual outside the window (and the noise floor) -- a gain window
@@ -128,14 +132,16 @@ def prune_parts(fitter: Fitter, specs: dict[str, dict], min_size: float) -> tupl
 
 def assess(fitter: Fitter, specs: dict[str, dict], *, info: dict | None, z_threshold: float,
            min_size: float, probes: dict[str, dict] | None = None,
-           progress=None) -> list[dict[str, Any]]:
+           noise_sigma: float | None = None, progress=None) -> list[dict[str, Any]]:
     """One entry per effect of ``specs`` (see module docstring). ``probes``: the probes the
     search kept; the halves are fitted with them, so structure they capture (a light
-    switched on mid-log) does not make a real effect look inconsistent."""
+    switched on mid-log) does not make a real effect look inconsistent. ``noise_sigma``: the
+    noise floor; a model at it is not held inconsistent by its halves."""
     say = progress or (lambda *a: None)
     unc = uncertainty(info, specs, fitter)
     R_full = fitter.residual(specs, "test")
     rmse_full = float(np.sqrt(np.mean(R_full ** 2)))
+    at_floor = bool(noise_sigma) and rmse_full <= 1.1 * float(noise_sigma)
     P_full = fitter.predict(specs)[:, fitter.cols]
     halves = []
     if specs:
@@ -168,7 +174,7 @@ def assess(fitter: Fitter, specs: dict[str, dict], *, info: dict | None, z_thres
             pa = fitter.predict({**specs, name: halves[0][name]})[:, fitter.cols]
             pb = fitter.predict({**specs, name: halves[1][name]})[:, fitter.cols]
             moved = _channel_rms_max(pa, pb)
-            consistent = moved <= max(0.02 * size, 2.0 * min_size)
+            consistent = moved <= max(0.02 * size, 2.0 * min_size) or at_floor
         bounds = unc[name]["at_bound"]
         practical = size >= min_size
         if not significant or not practical:
@@ -202,6 +208,7 @@ def assess(fitter: Fitter, specs: dict[str, dict], *, info: dict | None, z_thres
                     "size": {"rms_change_max": size, "min_practical": min_size},
                     "uncertainty": unc[name]["std_error"], "at_bound": bounds,
                     "consistency": None if moved is None else {"halves_differ": moved,
-                                                               "consistent": consistent},
+                                                               "consistent": consistent,
+                                                               "model_at_noise_floor": at_floor},
                     "reason": "; ".join(why)})
     return out

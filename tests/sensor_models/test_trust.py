@@ -167,3 +167,27 @@ def test_swapped_fixtures_are_not_bent_into_gains(toy32):
     cmd = [f for f in r["unexplained_findings"] if f["kind"] == "command"]
     assert cmd and set(cmd[0]["fixtures"][:2]) == {a, b}
     assert "address_swap" in r["unexplained_detail"]
+
+
+def test_the_demos_exp4_room_finds_both_hidden_effects(tmp_path):
+    """The demo's Experiment 4 on its own room (smart-space's baked transport, kept in
+    tests/data): the twin hides crosstalk and an angular response; calibration must confirm
+    both and predict the held-out readings at the noise floor. (Fitted on two halves of the
+    log the crosstalk diagonal trades against the angular exponent by ~sigma; with the whole
+    model at the noise floor that is not a sign of a problem it absorbs.)"""
+    from pathlib import Path
+
+    from lightloop.scenario.paper import EXP4_TWIN_EFFECTS
+
+    src = Path(__file__).resolve().parents[1] / "data" / "smart-space-transport"
+    b = load_bundle(src)
+    tw = make_twin(b, list(EXP4_TWIN_EFFECTS), seed=4, plan=LogPlan(closed_loop=Exp4()))
+    log_path, _ = tw.write_log(tmp_path / "measured.csv")
+    r = Calibrator(plots=False).fit(b, log_path).report_
+    assert sorted(e["name"] for e in r["effects"]) == sorted(EXP4_TWIN_EFFECTS)
+    assert all(e["verdict"] == "confirmed" for e in r["effects"]) and not r["effects_not_written"]
+    assert r["rmse_after"] <= 1.1 * tw.truth["noise_std"]
+    truth = {e["name"]: e["params"] for e in tw.truth["effects"]}
+    X = np.asarray(next(e for e in r["effects"] if e["name"] == "crosstalk")["params"]["matrix"])
+    off = ~np.eye(3, dtype=bool)
+    assert np.abs(X - np.asarray(truth["crosstalk"]["matrix"]))[off].max() < 0.01
