@@ -26,7 +26,7 @@ from ..pictures import bases, falsecolor, isolux
 from ..scenario.daylight import daylight_verdict
 from . import experiments as X
 from ..bench.leaderboard import kpi_table, runs_from_json
-from . import annual, bench, images, metrics, plots
+from . import annual, bench, images, laws, metrics, plots
 from .shade import SHADE_A_UB, load_shade, shade_objectives
 from .state import load_state
 from .sweep import load_sweep, sweep_objectives
@@ -532,6 +532,11 @@ class Page:
             h.append(f"<p><b>Ours against the paper:</b> {esc(sent)}</p>")
         if extra_text:
             h.append(extra_text)
+        if name == "exp1" and X.VIDEO_EXPERIMENT in self.runs:
+            d = laws.load_laws(self.runs[X.VIDEO_EXPERIMENT].dir)
+            if d is not None:
+                h.append(f"<h3>The paper's law and the accelerated one ({esc(X.VIDEO_EXPERIMENT)})</h3>"
+                         + laws.laws_html(d))
         h.append(self.findings_html(findings(self.runs)))
         day_runs = [self.runs[k] for k in have if X.BY_KEY[k].daylight and X.BY_KEY[k].group == name]
         if day_runs:

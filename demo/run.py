@@ -26,7 +26,7 @@ from typing import Any, Callable
 
 from ..bundle import Bundle
 from . import experiments as X
-from . import annual, bench, metrics, pipeline, report, runs, shade, sweep, video
+from . import annual, bench, laws, metrics, pipeline, report, runs, shade, sweep, video
 from .state import State
 
 QUALITIES = ("draft", "preview", "final")
@@ -116,7 +116,17 @@ class Demo:
         return f"{done} runs on {b.room}"
 
     def sec_exp1(self) -> str:
-        return self._experiments("exp1")
+        msg = self._experiments("exp1")
+        # the recommended design's run, both feedback laws on its own problem (demo/laws.py)
+        r = metrics.load_run(self.runs_dir / X.VIDEO_EXPERIMENT)
+        if r is not None:
+            b, _, _ = self.bundle(X.BY_KEY[X.VIDEO_EXPERIMENT].room)
+            t0 = time.perf_counter()
+            d = laws.compare_run_laws(b, r.summary, r.trace, run_dir=r.dir)
+            self.say(f"  laws on {X.VIDEO_EXPERIMENT}: day's cost / optimum paper "
+                     f"{d['laws']['paper']['day_ratio']:.4f}, apg {d['laws']['apg']['day_ratio']:.4f} "
+                     f"({time.perf_counter() - t0:.1f} s)")
+        return msg
 
     def sec_exp2(self) -> str:
         return self._experiments("exp2")

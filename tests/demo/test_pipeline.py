@@ -336,3 +336,22 @@ def test_report_on_a_damaged_saved_run_names_the_file(demo_out, tmp_path, capsys
     assert cli.main(["report", "--out", str(copy)]) == 2
     err = capsys.readouterr().err
     assert str(target) in err and "rerun it" in err
+
+
+def test_exp1_compares_both_laws_on_the_recommended_run(demo_out):
+    """The demo's recommended run (exp1e-0.001) carries laws.json: its own law recomputed
+    reproduces the trace, no law beats each step's optimum, and the exp1 section prints the
+    comparison's numbers."""
+    out = demo_out[0]
+    d = json.loads((out / "runs" / "exp1e-0.001" / "laws.json").read_text())
+    assert d["run_law"] == "paper" and d["self_check"] < 1e-9
+    J_opt = np.asarray(d["per_step"]["J_opt"])
+    for law in ("paper", "apg"):
+        assert np.all(np.asarray(d["per_step"][law]) >= J_opt - 1e-9 * (1 + J_opt))
+    tr = np.load(out / "runs" / "exp1e-0.001" / "trace.npz")
+    np.testing.assert_allclose(d["per_step"]["paper"], tr["J"], rtol=1e-9)
+    html = (out / "report" / "index.html").read_text()
+    start = html.index("<h2 id='exp1'>")
+    nxt = html.find("<h2 id=", start + 1)
+    sec = html[start:nxt if nxt > 0 else len(html)]
+    assert f"{d['laws']['paper']['day_ratio']:.4f}" in sec and f"{d['laws']['apg']['day_ratio']:.4f}" in sec
