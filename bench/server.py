@@ -16,6 +16,8 @@ import threading
 import time
 from pathlib import Path
 
+from ..bundle.lifetime import child_env
+
 _LISTEN = re.compile(r"listening on (http://\S+?) ")
 
 
@@ -40,7 +42,8 @@ class ServerProcess:
         cmd = [sys.executable, "-m", "lightloop.cli", "serve", *self.args]
         if "--port" not in self.args:
             cmd += ["--port", "0"]
-        env = dict(os.environ if self.env is None else self.env)
+        # the server exits when this process dies, even by kill -9 (bundle/lifetime.py)
+        env = child_env(os.environ if self.env is None else self.env)
         env.setdefault("PYTHONUNBUFFERED", "1")
         self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                      text=True, env=env, cwd=self.cwd)

@@ -51,7 +51,7 @@ from typing import Any, Callable, TextIO
 
 from ..bundle import UserError
 from .executors import TASK_FN, OnDone, lasting_os_error, resolve_fn
-from .lifetime import child_env
+from ..bundle.lifetime import child_env
 
 # One bpy per process: tasks in one worker process must not overlap (bpy has one global
 # scene state and we redirect the process's stdout/stderr into the task's log).

@@ -33,7 +33,7 @@ import threading
 from pathlib import Path
 from typing import Any, Callable, Protocol
 
-from .lifetime import child_env
+from ..bundle.lifetime import child_env
 
 TASK_FN = "lightloop.farm.worker:run_task"
 OnDone = Callable[[dict[str, Any], dict[str, Any]], None]
@@ -125,7 +125,7 @@ class _Worker:
 
     def __init__(self, cmd: list[str], env: dict[str, str], log_path: Path, results: "queue.Queue"):
         r, w = os.pipe()
-        env = child_env(env)  # the worker exits if this process dies (farm/lifetime.py)
+        env = child_env(env)  # the worker exits if this process dies (bundle/lifetime.py)
         env["LIGHTLOOP_RESULT_FD"] = str(w)
         log_path.parent.mkdir(parents=True, exist_ok=True)
         self.log_path = log_path

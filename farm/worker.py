@@ -604,7 +604,7 @@ def serve(inp=None, result_fd: int | None = None) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from .lifetime import exit_with_parent
+    from ..bundle.lifetime import exit_with_parent
 
     exit_with_parent()  # a worker never outlives the farm process that started it
     argv = list(sys.argv[1:] if argv is None else argv)

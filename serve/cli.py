@@ -126,7 +126,10 @@ def bind(host: str, port: int) -> socket.socket:
 def _serve(args) -> int:
     import uvicorn
 
+    from ..bundle.lifetime import exit_with_parent
     from .app import create_app
+
+    exit_with_parent()  # started by lightloop bench (it names itself): die with it
 
     token = read_token(args.token_file)
     if not is_loopback(args.host) and token is None:

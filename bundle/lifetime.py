@@ -1,4 +1,4 @@
-"""Farm worker processes exit when the process that started them dies.
+"""Child processes (farm workers, the bench's server) exit when the process that started them dies.
 
 Workers run in their own session (so a Ctrl-C at the terminal reaches only the parent,
 which then stops them in order), which also means nothing kills them when the parent is
