@@ -49,6 +49,18 @@ def reinhart_patch_count(mf: int) -> int:
     return 144 * int(mf) ** 2 + 2
 
 
+def workplane_grid(width: float, depth: float, spacing: float = 0.6, height: float = 0.76) -> np.ndarray:
+    """(G, 3) points of a workplane grid: ``spacing`` apart, centred in the floor plan
+    (``floor(width / spacing)`` columns; half a spacing or more from each wall)."""
+    if not spacing > 0:
+        raise ValueError(f"workplane spacing must be > 0, got {spacing}")
+    nx, ny = max(1, int(width // spacing)), max(1, int(depth // spacing))
+    xs = (width - (nx - 1) * spacing) / 2 + spacing * np.arange(nx)
+    ys = (depth - (ny - 1) * spacing) / 2 + spacing * np.arange(ny)
+    X, Y = np.meshgrid(xs, ys)
+    return np.stack([X.ravel(), Y.ravel(), np.full(X.size, float(height))], axis=-1)
+
+
 @dataclass
 class Workplane:
     """Upward plane-illuminance points and their transport (G points)."""
@@ -220,5 +232,5 @@ def validate_coefficients(man: dict[str, Any], arr: dict[str, np.ndarray], M: in
                   "\"direct_sun\": true); re-bake or remove the array")
 
 
-__all__ = ["ARRAYS", "MANIFEST_KEYS", "UNITS", "reinhart_patch_count", "Workplane",
+__all__ = ["ARRAYS", "MANIFEST_KEYS", "UNITS", "reinhart_patch_count", "workplane_grid", "Workplane",
            "DaylightCoefficients", "coefficients_from", "validate_coefficients"]

@@ -25,6 +25,7 @@ import numpy as np
 
 from ..bundle import (Bundle, DaylightCoefficients, Fixture, Sensor, UserError, normalise, save_bundle,
                       swap_in_dir)
+from ..bundle.daylight import Workplane
 from ..bundle.format import SENSOR_MODELS
 from .denoise import METHOD as DENOISE_METHOD, denoise_kinds, denoised_rel
 from .photometry import BAKE_TO_LUX, RAW_TO_LUX
@@ -86,7 +87,9 @@ def assemble(spec: RoomSpec, room: dict[str, Any], tasks: list[dict[str, Any]], 
             m = row[sid]
             Cb[:, 3 * m:3 * m + 3, :] = a[:, 3 * j:3 * j + 3, :]
     coeff = _coefficients_raw(spec, tasks, M, q)
-    extra_raw = {} if coeff is None else {"D_patch": coeff["D_patch"], "D_sun": coeff["D_sun"]}
+    extra_raw = {} if coeff is None else {k: coeff[k] for k in (
+        "D_patch", "D_sun", "C_workplane", "D_patch_workplane", "D_sun_workplane",
+        "D_sun_workplane_direct") if k in coeff}
     Cn, Dn, lux_per_unit, ang = normalise(C, D, RAW_TO_LUX, C_by_angle=Cb, D_by_angle=Db,
                                           C_cos=C_cos, D_cos=D_cos, **extra_raw)
 
@@ -155,13 +158,21 @@ def assemble(spec: RoomSpec, room: dict[str, Any], tasks: list[dict[str, Any]], 
             "source": spec.source}
     daylight = None
     if coeff is not None:
+        wpl = None
+        if "C_workplane" in ang:
+            w = spec.workplane
+            wpl = Workplane(points=w.points(spec.size), height_m=w.height, spacing_m=w.spacing,
+                            floor_area_m2=float(spec.size[0] * spec.size[1]), C=ang["C_workplane"],
+                            D_patch=ang["D_patch_workplane"], D_sun=ang["D_sun_workplane"],
+                            D_sun_direct=ang["D_sun_workplane_direct"])
         daylight = DaylightCoefficients(
             sky_mf=coeff["sky_mf"], sun_mf=coeff["sun_mf"], sun_indices=coeff["sun_indices"],
-            D_patch=ang["D_patch"], D_sun=ang["D_sun"], weather=coeff["weather"],
-            extra={"source": "farm: one orthographic render per sky patch (unit radiance) and per "
-                             "sun patch (1 W/m^2), ideal sensors; the room's ground plane hides the "
-                             "lower hemisphere, so the ground patch is ~0 and the ground's reflection "
-                             "is inside every coefficient (docs/farm.md)"})
+            D_patch=ang["D_patch"], D_sun=ang["D_sun"], weather=coeff["weather"], workplane=wpl,
+            extra={"source": "farm: per sky patch (unit radiance) and per sun patch (1 W/m^2) "
+                             "the sensors read by their own models (and the workplane points by "
+                             "upward probes; the sun also by direct light only); the room's ground "
+                             "plane hides the lower hemisphere, so the ground patch is ~0 and the "
+                             "ground's reflection is inside every coefficient (docs/farm.md)"})
     bundle = Bundle(room=spec.name, fixtures=fx, sensors=ss, adjacency=adjacency, times=times,
                     C=Cn, D=Dn, lux_per_unit=lux_per_unit, site=site,
                     C_by_angle=ang["C_by_angle"], D_by_angle=ang.get("D_by_angle"), angle_edges_deg=edges,
@@ -190,31 +201,44 @@ def assemble(spec: RoomSpec, room: dict[str, Any], tasks: list[dict[str, Any]], 
 def _coefficients_raw(spec: RoomSpec, tasks: list[dict[str, Any]], M: int, q: Quality
                       ) -> dict[str, Any] | None:
     """The sky-patch and sun-patch rows of the coefficient tasks (raw W/m^2 per unit
-    radiance / irradiance), in patch order; None when the bake has none."""
+    radiance / irradiance), in patch order; with a workplane grid also its rows (they
+    follow the sensors' in each task's output), its direct-sun rows and its fixture
+    transport (task ``workplane.fixtures``); None when the bake has none."""
     from ..climate.patches import reinhart
-    from .plan import coefficient_plan
+    from .plan import coefficient_plan, workplane_sensors
 
     sky = [t for t in tasks if t["kind"] == "sky_patches"]
     sun = [t for t in tasks if t["kind"] == "sun_patches"]
     if not sky and not sun:
         return None
     cp = coefficient_plan(spec, q)
+    Gw = len(workplane_sensors(spec))
+    W = 3 * (M + Gw)
     P = reinhart(cp["sky_mf"]).count
-    Dp = np.full((P, 3 * M), np.nan)
+    Dp = np.full((P, W), np.nan)
     for t in sky:
         z = _load_npz(t["outputs"][0])
         Dp[z["patches"].astype(int)] = z["rows"]
     pos = {int(k): i for i, k in enumerate(cp["suns"].indices)}
-    Ds = np.full((cp["suns"].count, 3 * M), np.nan)
+    Ds = np.full((cp["suns"].count, W), np.nan)
+    Dd = np.full((cp["suns"].count, 3 * Gw), np.nan)
     for t in sun:
         z = _load_npz(t["outputs"][0])
-        for k, row in zip(z["patches"].astype(int), z["rows"]):
+        for j, (k, row) in enumerate(zip(z["patches"].astype(int), z["rows"])):
             Ds[pos[int(k)]] = row
-    if np.isnan(Dp).any() or np.isnan(Ds).any():
+            if Gw:
+                Dd[pos[int(k)]] = z["rows_direct"][j]
+    if np.isnan(Dp).any() or np.isnan(Ds).any() or np.isnan(Dd).any():
         raise AssembleError("daylight-coefficient tasks are missing patches; delete the farm "
                             "cache's coefficients/ folder and re-bake")
-    return {"D_patch": Dp, "D_sun": Ds, "sky_mf": cp["sky_mf"], "sun_mf": cp["sun_mf"],
-            "sun_indices": cp["suns"].indices, "weather": cp["weather"].identity()}
+    out = {"D_patch": Dp[:, :3 * M], "D_sun": Ds[:, :3 * M], "sky_mf": cp["sky_mf"],
+           "sun_mf": cp["sun_mf"], "sun_indices": cp["suns"].indices,
+           "weather": cp["weather"].identity()}
+    if Gw:
+        wt = next(t for t in tasks if t["id"] == "workplane.fixtures")
+        out.update(D_patch_workplane=Dp[:, 3 * M:], D_sun_workplane=Ds[:, 3 * M:],
+                   D_sun_workplane_direct=Dd, C_workplane=_load_npz(wt["outputs"][0])["C"])
+    return out
 
 
 def _denoised_entry(raw: dict[str, Any], fixtures: bool, times: bool) -> dict[str, Any]:

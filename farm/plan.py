@@ -291,7 +291,7 @@ def stage2(spec: RoomSpec, room: dict[str, Any], q: Quality, cache: Path) -> lis
                             "time_index": i, "views": views, "angle_edges_deg": list(ANGLE_EDGES_DEG)},
                            q, **common))
     tasks += coefficient_tasks(spec, room, q, cache, G=G, S_all=S_all, frame=frame, z_cam=z_cam,
-                               sensor_p=sensor_p, slim=slim, common=common)
+                               sensor_p=sensor_p, slim=slim, common=common, E_all=E_all)
     return tasks
 
 
@@ -334,10 +334,24 @@ def coefficient_plan(spec: RoomSpec, q: Quality) -> dict[str, Any] | None:
             "weather": w, "north_deg": float(site.north_deg) if site is not None else 0.0}
 
 
+def workplane_sensors(spec: RoomSpec) -> list[dict[str, Any]]:
+    """The workplane grid (``[workplane]``) as upward ``plane`` sensors ``wp0000, ...``: the
+    worker reads them like the room's own sensors (their probes); empty without a grid."""
+    if spec.workplane is None:
+        return []
+    return [{"id": f"wp{g:04d}", "position": [float(x) for x in p], "direction": [0.0, 0.0, 1.0],
+             "model": "plane", "disc_radius": 0.15}
+            for g, p in enumerate(spec.workplane.points(spec.size))]
+
+
 def coefficient_tasks(spec: RoomSpec, room: dict[str, Any], q: Quality, cache: Path, *, G, S_all,
-                      frame, z_cam, sensor_p, slim, common) -> list[dict[str, Any]]:
+                      frame, z_cam, sensor_p, slim, common, E_all) -> list[dict[str, Any]]:
     """Sky-patch and sun-patch tasks (``sky_patches``, ``sun_patches``: the sensors' rows per
-    patch, each sensor read by its own model as D's rows are, ``farm/worker.py``), none unless the spec asks (:func:`coefficient_plan`)."""
+    patch, each sensor read by its own model as D's rows are, ``farm/worker.py``), none unless
+    the spec asks (:func:`coefficient_plan`). With a workplane grid the patch tasks read its
+    points after the room's sensors (their rows follow the sensors' in each output; the sun
+    patches also read the points with direct light only, LM-83's ASE rule), and a
+    ``sensor_c`` task ``workplane.fixtures`` gives each fixture's share at the points."""
     from ..climate.patches import reinhart
     from .skypatch import patch_bounds
 
@@ -351,6 +365,14 @@ def coefficient_tasks(spec: RoomSpec, room: dict[str, Any], q: Quality, cache: P
     cq = _q(q, *_SENSOR, "daylight_sensor_samples", "daylight_probe_samples",
             "sensor_adaptive_threshold")
     tasks = []
+    wp = workplane_sensors(spec)
+    if wp:
+        sensor_p, S_all = [*sensor_p, *wp], [*S_all, *wp]
+        tasks.append(_task("workplane.fixtures", "sensor_c",
+                           {"G": G, "E": E_all, "S": wp, "frame": frame, "z": z_cam, "q": _q(q, *_SENSOR)},
+                           [str(cache / "workplane" / "C.npz")], cache,
+                           {"room": slim, "sensors": wp, "frame": frame, "z_cam": z_cam}, q, **common))
+    direct = {"direct_from": len(sensor_p) - len(wp)} if wp else {}
     P = reinhart(cp["sky_mf"]).count
     for c0 in range(0, P, SKY_PATCH_CHUNK):
         pts = [{"index": k, "bounds": patch_bounds(cp["sky_mf"], k)} for k in range(c0, min(P, c0 + SKY_PATCH_CHUNK))]
@@ -371,10 +393,10 @@ def coefficient_tasks(spec: RoomSpec, room: dict[str, Any], q: Quality, cache: P
         tid = f"sun.mf{cp['sun_mf']}.{c0 // SUN_PATCH_CHUNK:03d}"
         tasks.append(_task(tid, "sun_patches",
                            {"G": G, "S": S_all, "frame": frame, "z": z_cam, "suns": part,
-                            "ground": has_ground(spec), "q": cq},
+                            "ground": has_ground(spec), "q": cq, **direct},
                            [str(cache / "coefficients" / f"{tid}.npz")], cache,
                            {"room": slim, "sensors": sensor_p, "frame": frame, "z_cam": z_cam,
-                            "suns": part}, q, **common))
+                            "suns": part, **direct}, q, **common))
     return tasks
 
 

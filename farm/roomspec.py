@@ -222,6 +222,26 @@ class Daylight:
     weather: str | None = field(default=None, metadata={"omit_if_none": True})
 
 
+MAX_WORKPLANE_POINTS = 2000
+
+
+@dataclass(frozen=True)
+class WorkplaneSpec:
+    """``[workplane]``: a grid of upward plane-illuminance points for the annual metrics
+    (sDA, ASE, UDI: ``climate.metrics``), ``spacing`` apart at ``height`` above the floor,
+    centred in the floor plan (``bundle.daylight.workplane_grid``). Baked with the daylight
+    coefficients (it needs ``[daylight] weather``); a room with a weather file gets the
+    default grid (0.76 m, 0.6 m: IES LM-83's workplane and spacing of about 2 ft)."""
+
+    height: float = 0.76
+    spacing: float = 0.6
+
+    def points(self, size: Vec3):
+        from ..bundle.daylight import workplane_grid
+
+        return workplane_grid(size[0], size[1], self.spacing, self.height)
+
+
 @dataclass(frozen=True)
 class View:
     """A named camera for camera-view bases (``resolution`` is at ``final`` quality)."""
@@ -249,6 +269,8 @@ class RoomSpec(HasIds):
     description: str = ""
     blend: str | None = None  # a user's own .blend (absolute path) instead of built geometry
     source: str = "<memory>"
+    # the annual metrics' grid (with daylight coefficients only); None: none
+    workplane: WorkplaneSpec | None = field(default=None, metadata={"omit_if_none": True})
 
     # ---- derived (fixture_ids, sensor_ids: HasIds) ----------------------------------------
     def times(self) -> list[_dt.datetime]:
@@ -365,7 +387,10 @@ TOP_SCHEMA = Schema(
     Field("units", Anything(), "m"),
     *(Field(k, Anything(), None) for k in (
         "room", "surfaces", "windows", "furniture", "fixtures", "fixture_grid", "sensors", "site",
-        "daylight", "views", "adjacency", "blend", "sensor_defaults", "limits")))
+        "daylight", "views", "adjacency", "blend", "sensor_defaults", "limits", "workplane")))
+WORKPLANE_SCHEMA = Schema(
+    Field("height", Number(0.0, lo_open=True, length=True), 0.76),
+    Field("spacing", Number(0.0, lo_open=True, length=True), 0.6))
 ROOM_SCHEMA = Schema(
     Field("size", Vector(3, length=True, positive=True), limit="room_side_m"))
 SURFACES_SCHEMA = Schema(
@@ -617,10 +642,36 @@ def parse_room(data: dict[str, Any], source: str = "<memory>") -> RoomSpec:
     if len(set(vn)) != len(vn):
         raise r.err("views", f"duplicate view names {vn}")
 
+    workplane = _workplane(r, r.table(data, "", "workplane"), "workplane" in data, daylight, size)
     return RoomSpec(name=top["name"], description=str(top["description"]), size=size,  # type: ignore[arg-type]
                     surfaces=surfaces, fixtures=tuple(fixtures), sensors=tuple(sensors),
                     adjacency=tuple(adjacency), windows=tuple(windows), furniture=tuple(furniture),
-                    site=site, daylight=daylight, views=tuple(views), blend=blend, source=source)
+                    site=site, daylight=daylight, views=tuple(views), blend=blend, source=source,
+                    workplane=workplane)
+
+
+def _workplane(r: Reader, wt: dict, given: bool, daylight: "Daylight | None", size: Vec3
+               ) -> WorkplaneSpec | None:
+    """``[workplane]`` (or the default grid when ``[daylight] weather`` asks for coefficients)."""
+    has_weather = daylight is not None and daylight.weather is not None
+    if not given:
+        return WorkplaneSpec() if has_weather else None
+    if not has_weather:
+        raise r.err("workplane", "a workplane grid is baked with the daylight coefficients; give "
+                    "[daylight] weather = \"default\" (or a weather file), or leave [workplane] out")
+    w = WorkplaneSpec(**r.read(wt, "workplane", WORKPLANE_SCHEMA))
+    if w.height >= size[2]:
+        raise r.err("workplane.height", f"{w.height:g} m is not below the ceiling ({size[2]:g} m); "
+                    "give the desk height, e.g. 0.76")
+    if w.spacing > max(size[0], size[1]):
+        raise r.err("workplane.spacing", f"{w.spacing:g} m is wider than the room "
+                    f"({size[0]:g} x {size[1]:g} m); give e.g. 0.6")
+    n = len(w.points(size))
+    if n > MAX_WORKPLANE_POINTS:
+        raise r.err("workplane.spacing", f"{w.spacing:g} m gives {n} points (more than "
+                    f"{MAX_WORKPLANE_POINTS}; each is rendered once per sky and sun patch); "
+                    "give a coarser spacing")
+    return w
 
 
 def _surfaces(r: Reader, st: dict, site: Site | None, has_north: bool) -> dict[str, RGB]:
@@ -899,5 +950,5 @@ def sensor_from_json(d: dict[str, Any]) -> SensorSpec:
 
 
 __all__ = ["RoomSpec", "RoomSpecError", "Window", "Furniture", "FixtureSpec", "SensorSpec",
-           "Site", "Daylight", "View", "NAMED_COLOURS", "load_room", "parse_room",
+           "Site", "Daylight", "View", "WorkplaneSpec", "NAMED_COLOURS", "load_room", "parse_room",
            "resolve_room", "builtin_rooms", "auto_adjacency", "spec_to_json", "has_ground", "FT"]

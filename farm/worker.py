@@ -492,11 +492,22 @@ def task_sun_patches(task: dict[str, Any]) -> dict[str, Any]:
         raise RuntimeError("sun-patch task but the room has no 'lightloop_sun' lamp")
     sun_ob.hide_render = False
     rows = np.zeros((len(p["suns"]), 3 * len(p["sensors"])))
+    k0 = p.get("direct_from")       # the workplane points: also read by direct light alone
+    direct = None if k0 is None else np.zeros((len(p["suns"]), 3 * (len(p["sensors"]) - k0)))
+    cyc = scene.cycles
     for i, sp in enumerate(p["suns"]):
         R.set_sun(sun_ob, room_azimuth_deg=sp["room_azimuth_deg"], elevation_deg=sp["elevation_deg"],
                   strength=1.0)
         rows[i] = _patch_rows(scene, p, q)
-    save_npz(task["outputs"][0], rows=rows, patches=np.array([sp["index"] for sp in p["suns"]]))
+        if direct is not None:
+            # IES LM-83's ASE counts direct sun only: no reflection after the first hit (the
+            # glazing's Transparent BSDF passes the beam straight, as a shadow ray)
+            b = (cyc.max_bounces, cyc.diffuse_bounces)
+            cyc.max_bounces, cyc.diffuse_bounces = 0, 0
+            direct[i] = _patch_rows(scene, {**p, "sensors": p["sensors"][k0:]}, q)
+            cyc.max_bounces, cyc.diffuse_bounces = b
+    extra = {} if direct is None else {"rows_direct": direct}
+    save_npz(task["outputs"][0], rows=rows, patches=np.array([sp["index"] for sp in p["suns"]]), **extra)
     return {"suns": len(p["suns"]), "max": float(rows.max())}
 
 

@@ -49,9 +49,20 @@ from typing import Any
 
 import numpy as np
 
-from ..bundle import (LUMINANCE_WEIGHTS, Bundle, DaylightCoefficients, Fixture, OutputError, Sensor,
-                      Workplane, atomic_write_files, json_dumps, reading_luminance,
-                      sensor_of_fixture)
+from ..bundle import (
+    LUMINANCE_WEIGHTS,
+    Bundle,
+    DaylightCoefficients,
+    Fixture,
+    OutputError,
+    Sensor,
+    Workplane,
+    atomic_write_files,
+    json_dumps,
+    reading_luminance,
+    sensor_of_fixture,
+)
+from ..bundle.daylight import workplane_grid
 from ..climate import analytic as AN
 from ..climate.metrics import AnnualMetrics, annual_metrics, lm83_hours, target_met
 from ..climate.sky import AnnualSky, SunPatches, annual_sky, sun_patches
@@ -173,18 +184,6 @@ def window_toy_name(value: str) -> tuple[int, int] | None:
     if not m:
         return None
     return (int(m.group(1)), int(m.group(2))) if m.group(1) else (4, 3)
-
-
-def workplane_grid(width: float, depth: float, spacing: float = 0.6, height: float = 0.76) -> np.ndarray:
-    """(G, 3) points of a workplane grid: ``spacing`` apart, centred in the floor plan
-    (``floor(width / spacing)`` columns; half a spacing or more from each wall)."""
-    if not spacing > 0:
-        raise ValueError(f"workplane spacing must be > 0, got {spacing}")
-    nx, ny = max(1, int(width // spacing)), max(1, int(depth // spacing))
-    xs = (width - (nx - 1) * spacing) / 2 + spacing * np.arange(nx)
-    ys = (depth - (ny - 1) * spacing) / 2 + spacing * np.arange(ny)
-    X, Y = np.meshgrid(xs, ys)
-    return np.stack([X.ravel(), Y.ravel(), np.full(X.size, float(height))], axis=-1)
 
 
 def toy_annual_bundle(nx: int = 4, ny: int = 3, *, room: AN.WindowRoom | None = None,

@@ -134,3 +134,53 @@ def test_sky_and_sun_patch_tasks_match_the_analytic_room(tmp_path, north):
     # 3 cm pixels): the lit share within 8 % of a whole disc's reading
     part = (want > 0) & ~full
     assert np.all(np.abs(rows[part] - want[part]) < 0.08 * want.max())
+
+
+def test_workplane_points_read_the_closed_form_per_patch_and_direct_sun(tmp_path):
+    """The workplane grid's upward ``plane`` points, read after the sensors in the same
+    tasks (farm/plan.py ``workplane_sensors``): per sky patch and per sun, the illuminance
+    on the point's own plane (climate.analytic, no rho: nothing above the points reflects,
+    the inside being black); with direct light only (``direct_from``, LM-83's ASE) the sun
+    reading is the same here (no interreflection to remove), and the sensors' floor discs
+    keep their rho x floor reading."""
+    north = 20.0
+    room = A.WindowRoom(**{**ROOM.__dict__, "north_deg": north})
+    _room_blend(tmp_path / "room.blend", north)
+    pts = np.array([[1.0, 0.9, 0.76], [2.0, 1.6, 0.76], [3.0, 0.7, 0.76]])
+    wp = [{"id": f"wp{g:04d}", "position": list(p), "direction": [0.0, 0.0, 1.0], "model": "plane",
+           "disc_radius": 0.15} for g, p in enumerate(pts)]
+    ref = A.sky_coefficients(room, pts)                                      # (P, G)
+    ks = np.argsort(ref.sum(axis=1))[::-1][:5]
+    t = _task(tmp_path, "sky_patches", "patches",
+              [{"index": int(k), "bounds": patch_bounds(1, int(k))} for k in ks], north)
+    M = len(t["params"]["sensors"])
+    t["params"]["sensors"] += wp
+    t["quality"]["daylight_probe_samples"] = 4096
+    WK.run_task(t)
+    with np.load(t["outputs"][0]) as z:
+        rows = z["rows"]
+    assert rows.shape == (len(ks), 3 * (M + len(wp)))
+    got = rows[:, 3 * M + 1::3]                                              # green, the points
+    assert got.sum() == pytest.approx(ref[ks].sum(), rel=0.03)
+    big = ref[ks] > 0.05 * ref[ks].max()
+    assert np.median(np.abs(got[big] / ref[ks][big] - 1)) < 0.06
+    suns = [(180.0, 35.0), (200.0, 50.0), (0.0, 30.0)]
+    items, dirs = [], []
+    for i, (az, el) in enumerate(suns):
+        items.append({"index": i + 1, "room_azimuth_deg": (az - north) % 360, "elevation_deg": el})
+        dirs.append([math.sin(math.radians(az)) * math.cos(math.radians(el)),
+                     math.cos(math.radians(az)) * math.cos(math.radians(el)), math.sin(math.radians(el))])
+    t = _task(tmp_path, "sun_patches", "suns", items, north)
+    t["params"]["sensors"] += wp
+    t["params"]["direct_from"] = M
+    t["quality"]["daylight_probe_samples"] = 4096
+    WK.run_task(t)
+    with np.load(t["outputs"][0]) as z:
+        rows, direct = z["rows"], z["rows_direct"]
+    e = A.sun_illuminance(room, pts, np.array(dirs))                          # (S, G)
+    assert direct.shape == (len(suns), 3 * len(wp))
+    lit = e > 0
+    assert lit.sum() >= 2 and (~lit).sum() >= 1
+    for arr in (rows[:, 3 * M + 1::3], direct[:, 1::3]):
+        assert arr[lit] == pytest.approx(e[lit], rel=0.05)
+        assert np.all(arr[~lit] < 0.02 * e.max())

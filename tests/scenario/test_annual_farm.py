@@ -1,0 +1,97 @@
+"""A farm-baked room through a year (issue 16): ``tiny`` with the default weather bakes its
+sensors' and its workplane grid's daylight coefficients (bundle version 2), and
+``lightloop annual`` gives the workplane's annual metrics on it. The workplane rows are
+checked against physics the farm does not use: a uniform sky through the window, direct
+light alone, is a closed form (the window's configuration factor from each point), and the
+room's white walls and ceiling can only add to it; direct sun alone is at most all of it;
+each fixture lights the point below it most."""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytestmark = pytest.mark.bpy
+pytest.importorskip("bpy")
+
+from lightloop import cli  # noqa: E402
+from lightloop.bundle import load_bundle  # noqa: E402
+from lightloop.farm import bake  # noqa: E402
+from lightloop.farm.roomspec import load_room  # noqa: E402
+from lightloop.farm.validation.closed_forms import F_polygon  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def baked(tmp_path_factory):
+    d = tmp_path_factory.mktemp("tinyw")
+    text = Path(load_room("tiny").source).read_text()
+    assert "\ncount = 2\n" in text
+    spec = d / "tinyw.toml"
+    spec.write_text(text.replace("\ncount = 2\n", '\ncount = 2\nweather = "default"\n'))
+    data = tomllib.loads(spec.read_text())
+    path = bake(spec, d / "b", quality="draft", workers=2, progress=False)
+    return load_bundle(path), data
+
+
+def test_the_bundle_carries_the_default_workplane_grid(baked):
+    b, data = baked
+    wp = b.daylight.workplane
+    W, L, _ = data["room"]["size"]
+    assert wp is not None and wp.height_m == 0.76 and wp.spacing_m == 0.6
+    G = int(W // 0.6) * int(L // 0.6)
+    assert wp.points.shape == (G, 3)
+    P, S, N = b.daylight.n_patches, b.daylight.n_suns, b.n_fixtures
+    assert wp.D_patch.shape == (P, 3 * G) and wp.D_sun.shape == (S, 3 * G)
+    assert wp.D_sun_direct.shape == (S, 3 * G) and wp.C.shape == (3 * G, 3 * N)
+
+
+def test_a_uniform_sky_gives_at_least_the_windows_closed_form(baked):
+    """Unit radiance from every sky patch: the direct part through the window (tau x pi x
+    the window's configuration factor from the upward point) is a lower bound, and the
+    interreflection of a small white room adds less than the direct part itself."""
+    b, data = baked
+    wp = b.daylight.workplane
+    w = data["windows"][0]
+    assert w["wall"] == "+x"
+    W = data["room"]["size"][0]
+    (c, z), (sw, sh) = w["center"], w["size"]
+    verts = [(W, c - sw / 2, z - sh / 2), (W, c + sw / 2, z - sh / 2),
+             (W, c + sw / 2, z + sh / 2), (W, c - sw / 2, z + sh / 2)]
+    raw = wp.D_patch[1:, 1::3].sum(axis=0) * b.lux_per_unit / 683.0       # W/m^2, green
+    for g, p in enumerate(wp.points):
+        direct = w["transmittance"] * math.pi * F_polygon(p, (0.0, 0.0, 1.0), verts)
+        assert raw[g] >= 0.97 * direct, (g, raw[g], direct)
+        assert raw[g] <= 2.5 * direct + 0.02 * raw.max(), (g, raw[g], direct)
+
+
+def test_direct_sun_is_at_most_all_of_the_sun_and_fixtures_light_the_point_below(baked):
+    b, _ = baked
+    wp = b.daylight.workplane
+    tot, direct = wp.D_sun[:, 1::3], wp.D_sun_direct[:, 1::3]
+    assert np.all(direct <= tot + 0.03 * tot.max())
+    lit = tot.max(axis=1) > 0.05 * tot.max()
+    assert lit.sum() > 10 and np.mean(direct[lit] < tot[lit]) > 0.9     # reflections add
+    Cg = wp.C[1::3, 1::3]                                                # (G, N) green
+    for n, f in enumerate(b.fixtures):
+        d = np.hypot(*(wp.points[:, :2] - np.asarray(f.position[:2])).T)
+        assert int(np.argmax(Cg[:, n])) == int(np.argmin(d))
+
+
+def test_lightloop_annual_on_the_baked_room_reports_the_workplane_metrics(baked, tmp_path):
+    b, _ = baked
+    scn = tmp_path / "year.toml"
+    scn.write_text(f'bundle = "{b.path}"\n[weights]\nalpha_Uc = 1.0\nalpha_Ub = 0.001\n'
+                   '[annual]\nsweep = false\n')
+    assert cli.main(["annual", str(scn), "--out", str(tmp_path / "out"), "-q"]) == 0
+    import json
+
+    s = json.loads((tmp_path / "out" / "summary.json").read_text())
+    m = s["workplane"]
+    assert m["points"] == b.daylight.workplane.n_points
+    assert 0.0 <= m["sDA_300_50"] <= 1.0 and 0.0 <= m["ASE_1000_250h"] <= 1.0
+    law, fixed = s["strategies"]["law"], s["strategies"]["fixed"]
+    assert law["energy_kwh"] < fixed["energy_kwh"]
