@@ -346,8 +346,8 @@ def main(argv: list[str] | None = None) -> int:
           f"{100 * sf['noise']:>7.2f}%{sf['cpu']:>9.2f}{single_full_pf:>26.4f}")
     print(f"  {'rcontrib (rays per sensor)':<44}{r['samples']:>10}{100 * r['noise']:>7.2f}%"
           f"{r['cpu']:>9.2f}{rc_pf:>26.4f}")
-    print(f"  (samples: per pixel for ours, rays per sensor for rcontrib; CPU scaled to the target "
-          f"noise by (noise/target)^2)")
+    print("  (samples: per pixel for ours, rays per sensor for rcontrib; CPU scaled to the target "
+          "noise by (noise/target)^2)")
     print(f"  ratio ours / rcontrib at equal noise: {ours_pf / rc_pf:.2f} (target <= 1)")
     print(f"  light-group speed-up at equal noise (the cheaper one-render-per-fixture way / light "
           f"groups): {min(single_pf, single_full_pf) / ours_pf:.1f}x")
