@@ -113,13 +113,16 @@ def _fisheye_bounces(scene: Any, q: dict[str, Any]) -> None:
     scene.cycles.max_bounces = max(0, int(q["max_bounces"]) - 1)
 
 
-def _set_state(scene: Any, room: dict[str, Any], *, on: list[str] | None, sun: dict | None) -> None:
+def _set_state(scene: Any, room: dict[str, Any], *, on: list[str] | None, sun: dict | None,
+               daylight: bool | None = None) -> None:
     """Exactly the listed fixture objects emit; sun + sky only when ``sun`` is given.
 
     Lights that are neither fixtures, portals nor the lightloop sun are always off, so
     every basis holds exactly one thing's light. The ground outside the windows is there
-    for daylight only: fixture light that leaves through a window is lost (the ground
-    would return a fraction of a per cent of it), so fixture bases do not depend on it.
+    for daylight only (``daylight``, default: when ``sun`` is given; the sky- and sun-patch
+    tasks set it with no sun of their own): fixture light that leaves through a window is
+    lost (the ground would return a fraction of a per cent of it), so fixture bases do not
+    depend on it.
     """
     from . import render as R
 
@@ -135,7 +138,7 @@ def _set_state(scene: Any, room: dict[str, Any], *, on: list[str] | None, sun: d
                 ob.hide_render = True
     ground = scene.objects.get("lightloop_ground")
     if ground is not None:
-        ground.hide_render = sun is None
+        ground.hide_render = not (sun is not None if daylight is None else daylight)
     sun_ob = scene.objects.get(room.get("sun") or "")
     if sun is None:
         if sun_ob is not None:
@@ -465,7 +468,7 @@ def task_sky_patches(task: dict[str, Any]) -> dict[str, Any]:
     p, q = task["params"], task["quality"]
     scene = _open(task)
     _configure(scene, task, samples=q["daylight_sensor_samples"], threshold=q["sensor_adaptive_threshold"])
-    _set_state(scene, p["room"], on=[], sun=None)
+    _set_state(scene, p["room"], on=[], sun=None, daylight=True)   # the ground is daylight's
     R.clear_lightgroups(scene)
     rows = np.zeros((len(p["patches"]), 3 * len(p["sensors"])))
     for i, pb in enumerate(p["patches"]):
@@ -485,7 +488,7 @@ def task_sun_patches(task: dict[str, Any]) -> dict[str, Any]:
     room = p["room"]
     scene = _open(task)
     _configure(scene, task, samples=q["daylight_sensor_samples"], threshold=q["sensor_adaptive_threshold"])
-    _set_state(scene, room, on=[], sun=None)
+    _set_state(scene, room, on=[], sun=None, daylight=True)   # the ground is daylight's
     R.clear_lightgroups(scene)
     sun_ob = scene.objects.get(room.get("sun") or "")
     if sun_ob is None:

@@ -64,9 +64,11 @@ def fixture_modifier(n: int) -> str:
 
 def export_scene(scene: Any, room: dict[str, Any], lamps: str = "light") -> str:
     """The Radiance scene text of the farm room open in ``scene`` (``room`` = room.json);
-    ``lamps``: ``"light"`` or ``"illum"`` (see the module docstring)."""
-    if lamps not in ("light", "illum"):
-        raise ValueError(f"lamps must be 'light' or 'illum', not {lamps!r}")
+    ``lamps``: ``"light"`` or ``"illum"`` (see the module docstring), or ``"none"``: no
+    emitters at all, which is the farm's daylight bases exactly (their lamps are off and
+    transparent, the diffusers behind them reflect: ``docs/rooms.md``, "Luminaires")."""
+    if lamps not in ("light", "illum", "none"):
+        raise ValueError(f"lamps must be 'light', 'illum' or 'none', not {lamps!r}")
     from mathutils import Vector
 
     out: list[str] = []
@@ -96,7 +98,7 @@ def export_scene(scene: Any, room: dict[str, Any], lamps: str = "light") -> str:
         M = ob.matrix_world
         for k, poly in enumerate(ob.data.polygons):
             out.append(RAD.polygon(mname, f"{mname}_{k}", [M @ ob.data.vertices[i].co for i in poly.vertices]))
-    for n, f in enumerate(room["fixtures"]):
+    for n, f in enumerate(room["fixtures"] if lamps != "none" else []):
         ob = scene.objects[f["object"]]
         d = ob.data
         if ob.type != "LIGHT" or d.type != "AREA":

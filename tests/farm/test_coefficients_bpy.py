@@ -184,3 +184,31 @@ def test_workplane_points_read_the_closed_form_per_patch_and_direct_sun(tmp_path
     for arr in (rows[:, 3 * M + 1::3], direct[:, 1::3]):
         assert arr[lit] == pytest.approx(e[lit], rel=0.05)
         assert np.all(arr[~lit] < 0.02 * e.max())
+
+
+@pytest.mark.parametrize("ground", [False, True])
+def test_the_ground_outside_hides_the_ground_patch_in_the_patch_tasks(tmp_path, ground):
+    """A plane sensor facing the opening reads the ground patch (Reinhart 0, light from
+    below the horizon) as the closed form says when the room has no ground outside, and ~0
+    when it has one (the farm's ``lightloop_ground``: the patch tasks show it, as every
+    daylight basis does -- they have no sun of their own, and fixture bases hide it)."""
+    room = A.WindowRoom(**{**ROOM.__dict__, "north_deg": 0.0})
+    _room_blend(tmp_path / "room.blend", 0.0)
+    if ground:
+        bpy.ops.wm.open_mainfile(filepath=str(tmp_path / "room.blend"))
+        R.ground_plane("lightloop_ground", (0.0, 0.0, ROOM.width, ROOM.depth), reflectance=0.2)
+        bpy.ops.wm.save_as_mainfile(filepath=str(tmp_path / "room.blend"))
+    p, n = np.array([[2.0, 1.5, 1.6]]), np.array([[0.0, -1.0, 0.0]])
+    ref = A.sky_coefficients(room, p, n)[0, 0]                        # ground patch, no ground
+    assert ref > 0.05
+    t = _task(tmp_path, "sky_patches", "patches", [{"index": 0, "bounds": patch_bounds(1, 0)}], 0.0)
+    t["params"]["sensors"] = [{"id": "face", "position": list(p[0]), "direction": list(n[0]),
+                               "model": "plane", "disc_radius": 0.15}]
+    t["quality"]["daylight_probe_samples"] = 4096
+    WK.run_task(t)
+    with np.load(t["outputs"][0]) as z:
+        got = float(z["rows"][0, 1])
+    if ground:
+        assert got < 0.02 * ref
+    else:
+        assert got == pytest.approx(ref, rel=0.05)

@@ -4,7 +4,8 @@ sensors' and its workplane grid's daylight coefficients (bundle version 2), and
 checked against physics the farm does not use: a uniform sky through the window, direct
 light alone, is a closed form (the window's configuration factor from each point), and the
 room's white walls and ceiling can only add to it; direct sun alone is at most all of it;
-each fixture lights the point below it most."""
+each fixture lights the point below it most; and Radiance's two-phase method (rfluxmtx on
+the same room exported, interreflection included) gives the same coefficients."""
 
 from __future__ import annotations
 
@@ -31,7 +32,9 @@ def baked(tmp_path_factory):
     text = Path(load_room("tiny").source).read_text()
     assert "\ncount = 2\n" in text
     spec = d / "tinyw.toml"
-    spec.write_text(text.replace("\ncount = 2\n", '\ncount = 2\nweather = "default"\n'))
+    # no ground outside: the Radiance export below has none (the ground patch is then the
+    # ground's glow, in both)
+    spec.write_text(text.replace("\ncount = 2\n", '\ncount = 2\nweather = "default"\nground = false\n'))
     data = tomllib.loads(spec.read_text())
     path = bake(spec, d / "b", quality="draft", workers=2, progress=False)
     return load_bundle(path), data
@@ -95,3 +98,44 @@ def test_lightloop_annual_on_the_baked_room_reports_the_workplane_metrics(baked,
     assert 0.0 <= m["sDA_300_50"] <= 1.0 and 0.0 <= m["ASE_1000_250h"] <= 1.0
     law, fixed = s["strategies"]["law"], s["strategies"]["fixed"]
     assert law["energy_kwh"] < fixed["energy_kwh"]
+
+
+def test_the_workplane_coefficients_match_rfluxmtx_on_the_exported_room(baked, tmp_path):
+    """The farm's room exported to Radiance without its emitters (the daylight bases' own
+    panel model: lamps off and transparent, the diffusers behind them reflect), rfluxmtx
+    with Reinhart MF:1 and ground senders at the workplane points (-ab 5): per point the
+    uniform sky (the sum over patches) and, patch by patch, the bright coefficients agree
+    within the two Monte Carlo estimates' measured spread (docs/validation.md)."""
+    import json
+    import os
+    import subprocess
+
+    import bpy
+
+    pr = pytest.importorskip("pyradiance")
+    from lightloop.farm.validation.radiance_room import export_scene
+
+    b, _ = baked
+    farm = Path(str(b.path) + ".farm")
+    bpy.ops.wm.open_mainfile(filepath=str(farm / "room.blend"))
+    room = json.loads((farm / "room.json").read_text())
+    (tmp_path / "room.rad").write_text(export_scene(bpy.context.scene, room, lamps="none"))
+    (tmp_path / "sky.rad").write_text(
+        "#@rfluxmtx h=u u=Y\nvoid glow groundglow\n0\n0\n4 1 1 1 0\n\n"
+        "groundglow source ground\n0\n0\n4 0 0 -1 180\n\n"
+        "#@rfluxmtx h=r1 u=Y\nvoid glow skyglow\n0\n0\n4 1 1 1 0\n\n"
+        "skyglow source skydome\n0\n0\n4 0 0 1 180\n")
+    wp = b.daylight.workplane
+    env = dict(os.environ, RAYPATH=str(pr.BINPATH.parent / "lib"),
+               PATH=str(pr.BINPATH) + os.pathsep + os.environ.get("PATH", ""))
+    out = subprocess.run([str(pr.BINPATH / "rfluxmtx"), "-I+", "-ab", "5", "-ad", "50000", "-lw",
+                          "1e-6", "-", "sky.rad", "room.rad"],
+                         input="\n".join(f"{x} {y} {z} 0 0 1" for x, y, z in wp.points),
+                         capture_output=True, text=True, env=env, cwd=tmp_path, check=True).stdout
+    rad = np.array(out.split("\n\n", 1)[1].split(), float).reshape(wp.n_points, -1, 3)[:, :, 1].T
+    ours = wp.D_patch[:, 1::3] * b.lux_per_unit / 683.0                   # W/m^2 per W/m^2/sr
+    assert rad.shape == ours.shape == (b.daylight.n_patches, wp.n_points)
+    ratio = ours.sum(axis=0) / rad.sum(axis=0)
+    assert np.median(np.abs(ratio - 1)) < 0.03 and np.all(np.abs(ratio - 1) < 0.12), ratio
+    big = rad > 0.05 * rad.max()
+    assert big.sum() > 50 and np.median(np.abs(ours[big] / rad[big] - 1)) < 0.06
