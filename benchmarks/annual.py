@@ -13,7 +13,8 @@ so that runs on a loaded machine can be compared by ratio.
 
 The coefficient bake (``--bake ROOM``, needs bpy): the room's stage 1 (build) and a
 fraction of its daylight-coefficient tasks (one sky-patch task of 16 patches and one
-sun-patch task of 32 suns, each one orthographic render per patch) run in this process; the
+sun-patch task of 32 suns: per patch each sensor read by its model and each point of the
+default workplane grid by its probe, the points again by direct sun) run in this process; the
 bake's coefficient part is extrapolated from their seconds per patch to every patch, and the
 wall time at 2 workers is task-seconds / 2 (the farm's local pool), said as an estimate.
 
@@ -134,12 +135,14 @@ def bake_fraction(room: str, quality: str) -> int:
     from pathlib import Path
 
     from lightloop.farm.plan import stage2
-    from lightloop.farm.roomspec import load_room
+    from lightloop.farm.roomspec import WorkplaneSpec, load_room
     from lightloop.farm.runner import plan_bake
     from lightloop.farm.worker import run_task
 
     spec = load_room(room)
-    spec = spec.with_(daylight=dataclasses.replace(spec.daylight, weather="default"))
+    # as a spec with [daylight] weather reads: the default workplane grid comes with it
+    spec = spec.with_(daylight=dataclasses.replace(spec.daylight, weather="default"),
+                      workplane=WorkplaneSpec())
     tmp = Path(tempfile.mkdtemp(prefix="lightloop-annual-bench-"))
     spec_, data, q, cache, t1 = plan_bake(spec, tmp / "bundle", quality)
     t = time.perf_counter()
@@ -151,6 +154,7 @@ def bake_fraction(room: str, quality: str) -> int:
     sun = [x for x in tasks if x["kind"] == "sun_patches"]
     n_sky = sum(len(x["params"]["patches"]) for x in sky)
     n_sun = sum(len(x["params"]["suns"]) for x in sun)
+    print(f"  {len(spec.sensors)} sensors, {len(spec.workplane.points(spec.size))} workplane points")
     per = {}
     for kind, group, key in (("sky", sky, "patches"), ("sun", sun, "suns")):
         x = group[0]

@@ -77,6 +77,16 @@ def _room_blend(path, north):
     bpy.ops.wm.save_as_mainfile(filepath=str(path))
 
 
+def _sun_items(suns, north):
+    """Sun-patch task items for (compass azimuth, elevation) pairs, and their world directions."""
+    items, dirs = [], []
+    for i, (az, el) in enumerate(suns):
+        items.append({"index": i + 1, "room_azimuth_deg": (az - north) % 360, "elevation_deg": el})
+        dirs.append([math.sin(math.radians(az)) * math.cos(math.radians(el)),
+                     math.cos(math.radians(az)) * math.cos(math.radians(el)), math.sin(math.radians(el))])
+    return items, dirs
+
+
 def _task(tmp_path, kind, key, items, north):
     q = get_quality("draft").to_json()
     q.update(daylight_sensor_samples=32, sensor_adaptive_threshold=0.0, max_bounces=1,
@@ -115,11 +125,7 @@ def test_sky_and_sun_patch_tasks_match_the_analytic_room(tmp_path, north):
     assert np.median(np.abs(got[want > 1e-4] / want[want > 1e-4] - 1)) < 0.06
     # suns through the opening (compass bearings around due south) and one behind the room
     suns = [(180.0, 35.0), (160.0, 25.0), (210.0, 45.0), (0.0, 30.0)]
-    items, dirs = [], []
-    for i, (az, el) in enumerate(suns):
-        items.append({"index": i + 1, "room_azimuth_deg": (az - north) % 360, "elevation_deg": el})
-        dirs.append([math.sin(math.radians(az)) * math.cos(math.radians(el)),
-                     math.cos(math.radians(az)) * math.cos(math.radians(el)), math.sin(math.radians(el))])
+    items, dirs = _sun_items(suns, north)
     t = _task(tmp_path, "sun_patches", "suns", items, north)
     WK.run_task(t)
     with np.load(t["outputs"][0]) as z:
@@ -165,11 +171,7 @@ def test_workplane_points_read_the_closed_form_per_patch_and_direct_sun(tmp_path
     big = ref[ks] > 0.05 * ref[ks].max()
     assert np.median(np.abs(got[big] / ref[ks][big] - 1)) < 0.06
     suns = [(180.0, 35.0), (200.0, 50.0), (0.0, 30.0)]
-    items, dirs = [], []
-    for i, (az, el) in enumerate(suns):
-        items.append({"index": i + 1, "room_azimuth_deg": (az - north) % 360, "elevation_deg": el})
-        dirs.append([math.sin(math.radians(az)) * math.cos(math.radians(el)),
-                     math.cos(math.radians(az)) * math.cos(math.radians(el)), math.sin(math.radians(el))])
+    items, dirs = _sun_items(suns, north)
     t = _task(tmp_path, "sun_patches", "suns", items, north)
     t["params"]["sensors"] += wp
     t["params"]["direct_from"] = M
