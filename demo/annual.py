@@ -1,17 +1,16 @@
 """The demo's "annual" section: a year in a room under the default weather, and its report part.
 
-:func:`run_annual_demo` runs ``scenario.annual.run_annual`` on the analytic window room
-(``window-toy`` 4 x 3: 12 ceiling fixtures each with its sensor, a 6 x 1.4 m south window,
-a 0.6 m workplane grid; ``climate.analytic``: closed-form daylight coefficients, no bake)
-under pvlib's bundled Greensboro TMY3 (the offline default), with the paper's recommended
-weights (Exp-1e, aUc = 1, aUb = 0.001), the two reference strategies and the weight sweep,
-and saves everything under ``out/runs/annual`` (``summary.json``, ``monthly.csv``,
-``hourly.npz``, the plots). :func:`section_html` turns the saved run into the report's
-section (numbers recomputed from ``summary.json``; plots copied next to the report).
-
-The built-in Blender rooms get the same section once the farm bakes their sky-patch and
-sun-patch coefficients (docs/climate.md, "Not done"); until then the window room stands
-in, and the section says so.
+:func:`run_annual_demo` runs ``scenario.annual.run_annual`` on the demo's conference-60 (its
+spec bakes sky-patch and sun-patch daylight coefficients and the default workplane grid,
+``[daylight] weather = "default"``, docs/farm.md) under pvlib's bundled Greensboro TMY3 (the
+offline default), with the paper's recommended weights (Exp-1e, aUc = 1, aUb = 0.001), the
+two reference strategies and the weight sweep, and saves everything under
+``out/runs/annual`` (``summary.json``, ``monthly.csv``, ``hourly.npz``, the plots). A room
+without coefficients (an injected bundle, as the tests use) is replaced by the analytic
+window room (``window-toy`` 4 x 3, ``climate.analytic``: closed-form coefficients, no bake),
+and the report says which room the year ran in. :func:`section_html` turns the saved run
+into the report's section (numbers recomputed from ``summary.json``; plots copied next to
+the report).
 """
 
 from __future__ import annotations
@@ -22,30 +21,51 @@ import time
 from pathlib import Path
 from typing import Any, Callable
 
-from ..bundle import atomic_write_bytes
+from ..bundle import Bundle, atomic_write_bytes
 from ..climate.weather import read_weather
 from ..controller.core import Weights
 from ..scenario.annual import AnnualSettings, run_annual, toy_annual_bundle, write_annual
 
-ROOM = (4, 3)
+ROOM_NAME = "conference-60"                 # the demo's room for the year (its coefficients)
+ROOM = (4, 3)                               # the analytic stand-in's fixtures, nx x ny
 WEIGHTS = Weights(1.0, 0.001, 0.0)        # the paper's recommended design (Exp-1e, aUb = 0.001)
 PLOTS = ("monthly_energy", "heatmap_daylight_share", "heatmap_power", "workplane_map", "sweep")
 TITLE = "A year in the room: annual energy, daylight metrics, reference strategies"
 
 
-def run_annual_demo(out_dir: Path, *, progress: Callable[[str], None] = print,
-                    sweep: bool = True) -> str:
-    """Run the year and save it in ``out_dir``; returns the one-line status."""
+def room_note(b: Bundle) -> str:
+    """What the year's room is, in one phrase for the report."""
+    wp = b.daylight.workplane if b.daylight is not None else None
+    grid = (f", a workplane grid of {wp.n_points} points at {wp.height_m:g} m, {wp.spacing_m:g} m "
+            "apart" if wp is not None else ", no workplane grid")
+    if b.extra.get("farm"):
+        return (f"the built-in {b.room}, baked by the farm: daylight coefficients per Reinhart "
+                f"MF:{b.daylight.sky_mf} sky patch and MF:{b.daylight.sun_mf} sun patch, "
+                f"interreflection included{grid}")
+    return ("analytic window room (climate.analytic): closed-form daylight coefficients, no "
+            f"interreflection, no bake{grid}")
+
+
+def run_annual_demo(out_dir: Path, *, bundle: Bundle | None = None,
+                    progress: Callable[[str], None] = print, sweep: bool = True) -> str:
+    """Run the year and save it in ``out_dir``; returns the one-line status. ``bundle``: the
+    demo's room when it carries daylight coefficients (the built-in conference-60 does);
+    otherwise (an injected room without them) the analytic window room stands in, and the
+    report says which room it was."""
     t0 = time.perf_counter()
     w = read_weather()
-    progress(f"  annual: window room {ROOM[0]}x{ROOM[1]}, weather {w.identity()['source']} "
-             f"({w.site.name})")
-    b = toy_annual_bundle(*ROOM, weather=w)
+    if bundle is not None and bundle.daylight is not None:
+        b = bundle
+        progress(f"  annual: {b.room} (baked coefficients), weather {w.identity()['source']} "
+                 f"({w.site.name})")
+    else:
+        progress(f"  annual: window room {ROOM[0]}x{ROOM[1]}"
+                 + (f" ({bundle.room} has no daylight coefficients)" if bundle is not None else "")
+                 + f", weather {w.identity()['source']} ({w.site.name})")
+        b = toy_annual_bundle(*ROOM, weather=w)
     res = run_annual(b, weather=w, settings=AnnualSettings(sweep=sweep), weights=WEIGHTS,
                      progress=progress)
-    res.summary["demo"] = {"seconds": round(time.perf_counter() - t0, 1),
-                           "room_note": "analytic window room (climate.analytic): closed-form "
-                                        "daylight coefficients, no interreflection, no bake"}
+    res.summary["demo"] = {"seconds": round(time.perf_counter() - t0, 1), "room_note": room_note(b)}
     write_annual(res, out_dir)
     s = res.summary
     return (f"law {s['strategies']['law']['energy_kwh']:.0f} kWh/yr, "

@@ -169,7 +169,8 @@ class Demo:
         return f"{len(shade.SHADE_TAUS)} screens x {len(shade.shade_weights())} settings"
 
     def sec_annual(self) -> str:
-        return annual.run_annual_demo(self.runs_dir / "annual", progress=self.say)
+        b, _, _ = self.bundle(annual.ROOM_NAME)
+        return annual.run_annual_demo(self.runs_dir / "annual", bundle=b, progress=self.say)
 
     def sec_bench(self) -> str:
         # the in-process run that the paper's law through the server is compared with
