@@ -458,18 +458,28 @@ def _patch_rows(scene: Any, p: dict[str, Any], q: dict[str, Any]) -> np.ndarray:
     return r.row[:, 0, :].reshape(-1)
 
 
+def _patch_scene(task: dict[str, Any]) -> Any:
+    """The scene of a sky- or sun-patch task: no fixture, no sun, no sky (the task sets the
+    one light it reads), the ground outside shown as in every daylight basis, no light groups,
+    the daylight sensor sampling."""
+    from . import render as R
+
+    q = task["quality"]
+    scene = _open(task)
+    _configure(scene, task, samples=q["daylight_sensor_samples"], threshold=q["sensor_adaptive_threshold"])
+    _set_state(scene, task["params"]["room"], on=[], sun=None, daylight=True)
+    R.clear_lightgroups(scene)
+    return scene
+
+
 def task_sky_patches(task: dict[str, Any]) -> dict[str, Any]:
     """Daylight coefficients of sky patches: for each patch of the chunk, that patch of unit
     radiance as the only light (``farm/skypatch.py``), the sensors' row read by their models
     (raw W/m^2 per W/m^2/sr). Output ``rows`` (K, 3M) and ``patches`` (K,)."""
-    from . import render as R
     from .skypatch import set_world_patch
 
     p, q = task["params"], task["quality"]
-    scene = _open(task)
-    _configure(scene, task, samples=q["daylight_sensor_samples"], threshold=q["sensor_adaptive_threshold"])
-    _set_state(scene, p["room"], on=[], sun=None, daylight=True)   # the ground is daylight's
-    R.clear_lightgroups(scene)
+    scene = _patch_scene(task)
     rows = np.zeros((len(p["patches"]), 3 * len(p["sensors"])))
     for i, pb in enumerate(p["patches"]):
         set_world_patch(scene, pb["bounds"], north_deg=p["north_deg"])
@@ -486,10 +496,7 @@ def task_sun_patches(task: dict[str, Any]) -> dict[str, Any]:
 
     p, q = task["params"], task["quality"]
     room = p["room"]
-    scene = _open(task)
-    _configure(scene, task, samples=q["daylight_sensor_samples"], threshold=q["sensor_adaptive_threshold"])
-    _set_state(scene, room, on=[], sun=None, daylight=True)   # the ground is daylight's
-    R.clear_lightgroups(scene)
+    scene = _patch_scene(task)
     sun_ob = scene.objects.get(room.get("sun") or "")
     if sun_ob is None:
         raise RuntimeError("sun-patch task but the room has no 'lightloop_sun' lamp")

@@ -136,9 +136,9 @@ def _check_targets(out: Path) -> None:
 def _check_out(out: Path, src: Bundle) -> None:
     """Refuse an ``--out`` whose writes would touch the input bundle: the bundle itself, a
     folder inside it, or the folder whose ``bundle/`` the input is (a re-calibration of an
-    earlier result into that result's folder would replace its own input); then claim the
-    output files and OUT/bundle (``bundle.outputs``: none of them a user's file or folder,
-    nothing inside a bundle, a writable place)."""
+    earlier result into that result's folder would replace its own input). :func:`_claim`
+    then claims the output files and OUT/bundle (``bundle.outputs``: none of them a user's
+    file or folder, nothing inside a bundle, a writable place)."""
     if src.path is not None:
         o, s = Path(out).resolve(), Path(src.path).resolve()
         ob = o / "bundle"
@@ -148,7 +148,6 @@ def _check_out(out: Path, src: Bundle) -> None:
                                    "outside it (inputs are never modified)")
     if Path(out).exists() and not Path(out).is_dir():
         raise CalibrationError(f"--out {out} exists and is not a directory")
-    return None
 
 
 def _claim(out: Path, force: bool) -> OutputSet:
@@ -191,11 +190,7 @@ def write_outputs(cal: Calibrator, out_dir, *, plots: bool = True, force: bool =
     _check_out(out, src)
     try:
         recovered = recover(out)        # an interrupted earlier run's set, finished or undone
-    except OSError as e:
-        raise CalibrationError(f"--out {out}: cannot write there ({e.strerror or e}: "
-                               f"{e.filename or out}); choose a folder you can write to") from None
-    claim = _claim(out, force)
-    try:
+        claim = _claim(out, force)      # after the recovery: its files are in the ledger then
         out.mkdir(parents=True, exist_ok=True)
     except OSError as e:
         raise CalibrationError(f"--out {out}: cannot write there ({e.strerror or e}: "
