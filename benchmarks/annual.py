@@ -7,7 +7,8 @@ Targets (issue 16, on the 2-core machine):
 
 The room is the analytic window room (``scenario.annual.toy_annual_bundle(10, 6)``: 60
 ceiling fixtures, a sensor under each, the default weather's sky and sun patches), so the
-numbers need no bake. Printed: seconds, throughput and the ratio to the target, plus a
+numbers need no bake; ``--bundle PATH`` runs the same on a baked bundle with coefficients
+(the demo's ``out/bundles/conference-60``). Printed: seconds, throughput and the ratio to the target, plus a
 reference run in the same process (a plain NumPy 180 x 180 mat-vec loop of the same count)
 so that runs on a loaded machine can be compared by ratio.
 
@@ -18,7 +19,7 @@ default workplane grid by its probe, the points again by direct sun) run in this
 bake's coefficient part is extrapolated from their seconds per patch to every patch, and the
 wall time at 2 workers is task-seconds / 2 (the farm's local pool), said as an estimate.
 
-Run:  python benchmarks/annual.py [--quick] [--bake conference-60]
+Run:  python benchmarks/annual.py [--quick] [--bundle PATH] [--bake conference-60]
 """
 
 from __future__ import annotations
@@ -65,6 +66,9 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true", help="one repetition, smaller metrics grid check")
     ap.add_argument("--bake", metavar="ROOM", help="time a fraction of ROOM's coefficient bake (bpy)")
     ap.add_argument("--quality", default="draft")
+    ap.add_argument("--bundle", metavar="PATH",
+                    help="a baked bundle with daylight coefficients and a workplane grid (e.g. "
+                    "out/bundles/conference-60 after the demo) instead of the window room")
     args = ap.parse_args(argv)
     if args.bake:
         return bake_fraction(args.bake, args.quality)
@@ -72,9 +76,19 @@ def main(argv=None) -> int:
           "a shared machine: compare ratios)")
     t = time.perf_counter()
     w = read_weather()
-    b = toy_annual_bundle(10, 6, weather=w)
-    print(f"window room 10 x 6 built in {time.perf_counter() - t:.1f} s "
-          f"({b.n_fixtures} fixtures, {b.n_sensors} sensors, {b.daylight.n_suns} sun patches)")
+    if args.bundle:
+        from lightloop.bundle import load_bundle
+        b = load_bundle(args.bundle)
+        if b.daylight is None or b.daylight.workplane is None:
+            raise SystemExit(f"{args.bundle}: no daylight coefficients with a workplane grid "
+                             "(bake a room whose spec sets [daylight] weather)")
+        name = f"{b.room} (baked)"
+    else:
+        b = toy_annual_bundle(10, 6, weather=w)
+        name = "window room 10 x 6"
+    print(f"{name} ready in {time.perf_counter() - t:.1f} s ({b.n_fixtures} fixtures, "
+          f"{b.n_sensors} sensors, {b.daylight.n_suns} sun patches, "
+          f"{b.daylight.workplane.n_points} workplane points)")
     t = time.perf_counter()
     sky = annual_sky(w, suns=SunPatches(mf=b.daylight.sun_mf, indices=b.daylight.sun_indices))
     line("annual sky (8760 h, 146 patches + sun)", time.perf_counter() - t, 8760, "hours")
@@ -123,7 +137,8 @@ def main(argv=None) -> int:
     line("annual metrics, 500 points x 8760 h (DA, sDA, ASE, UDI)", best, 500 * 8760, "pt-h",
          METRICS_TARGET_S)
     line("  (+ hourly lux and direct-sun lux from the coefficients)", t_lux, 500 * 8760, "pt-h")
-    print(f"    sDA {m.sda:.2f}, ASE {m.ase:.2f} (a random 500 of the window room's points)")
+    print(f"    sDA {m.sda:.2f}, ASE {m.ase:.2f} (500 of the room's {wp.n_points} points, drawn "
+          "with replacement)")
     return 0
 
 

@@ -10,9 +10,10 @@ Sections (issue 19, section 3 and start-up):
   factor (1 +/- 0.4): 52,560 ten-minute steps.
 * Sweeps: 1000 weight settings (10 x 10 x 10 grid, 100 distinct (aUc, aUb)) through one
   day (144 ten-minute steps) and one year (8,760 hourly steps, the day of a 24-time toy
-  room with the seasonal factor): ``run_batch`` (grouped exact jump) against the plain
-  batch and against the loop over ``run`` (timed on a sample of the settings and scaled to
-  all of them; stated on the line).
+  room with the seasonal factor): ``run_batch`` (grouped exact jump, its default worker
+  processes) against the plain batch, against the loop over ``run`` (timed on a sample of
+  the settings and scaled to all of them; stated on the line) and against itself in one
+  process.
 * Large rooms: set-up, one jump step and one plain step for N = 60 ... 480 (960 with
   ``--large``), and their scaling exponents (log-log slopes).
 * APG: both laws' cost at the end of each step against the optimum (core.solve), on the
@@ -204,11 +205,13 @@ def bench_sweeps(quick):
     t_group, bt = timed(lambda: run_batch(b.C, y_des, b.D, W, **kw))
     t_plain, bp = timed(lambda: run_batch(b.C, y_des, b.D, W, accelerate=False, **kw))
     assert np.allclose(bt.u_final, bp.u_final, atol=1e-9)
+    t_one, _ = timed(lambda: run_batch(b.C, y_des, b.D, W, workers=1, **kw))
     t_loop, n = _loop_over_run(b.C, y_des, b.D, W, e, adj, 100)
     share = bt.jumps.sum() / bt.jumps.size / 144
     line(f"day sweep, grouped exact jump ({share:.0%} jumps)", t_group, t_plain,
          "the plain batch", SWEEP_DAY_TARGET_S)
     line("", t_group, t_loop, f"the loop over run (est. from {n} settings)")
+    line(f"  (its default: {_cpus()} processes)", t_group, t_one, "one process")
     if quick:
         return
     hourly = make_toy_bundle(10, 6, n_times=24)
@@ -217,10 +220,20 @@ def bench_sweeps(quick):
     kw = dict(adjacency=hourly.adjacency_index, e=e, iterations=30, power_w=hourly.power_w,
               record=False)
     t_group, bt = timed(lambda: run_batch(hourly.C, y_des, Dy, W, **kw))
+    t_one, b1 = timed(lambda: run_batch(hourly.C, y_des, Dy, W, workers=1, **kw))
+    assert np.allclose(bt.u_final, b1.u_final, atol=1e-12)
     t_loop, n = _loop_over_run(hourly.C, y_des, Dy, W, e, hourly.adjacency_index, 20)
     share = bt.jumps.sum() / bt.jumps.size / len(Dy)
     line(f"year sweep, 8,760 hourly steps ({share:.0%} jumps)", t_group, t_loop,
          f"the loop over run (est. from {n} settings)", SWEEP_YEAR_TARGET_S)
+    line(f"  (its default: {_cpus()} processes)", t_group, t_one, "one process")
+
+
+def _cpus():
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:
+        return os.cpu_count() or 1
 
 
 def _loop_over_run(C, y_des, D, W, e, adj, n):

@@ -587,8 +587,8 @@ _GROUP_OPS_BYTES = 1 << 30  # operator memory per chunk of weight groups (run_ba
 
 def run_batch(C_hat, y_des, D, weights, *, adjacency, e, iterations: int = 30, u0=None,
               eta=None, C_plant=None, power_w=None, record: bool = True,
-              n_steps: int | None = None, dtype=np.float64, accelerate: bool = True
-              ) -> BatchTrace:
+              n_steps: int | None = None, dtype=np.float64, accelerate: bool = True,
+              workers: int | None = None) -> BatchTrace:
     """Run S weight settings (``weights`` (S, 3)) through the same days at once.
 
     Linear plant ``y = C_plant u + D[t]`` (``C_plant = C_hat`` by default; ``D`` (T, 3M), or
@@ -604,8 +604,14 @@ def run_batch(C_hat, y_des, D, weights, *, adjacency, e, iterations: int = 30, u
     K plain iterations, all such settings together). Otherwise, or with
     ``accelerate=False``, the K plain iterations run for all settings: the S states are the
     columns of one (3N, S) matrix, so an iteration is one matrix product plus a Laplacian
-    product; ``dtype=np.float32`` then halves time and memory at ~1e-6 relative accuracy
-    (the grouped path computes in float64 and stores ``u``, ``y`` as ``dtype``).
+    product. ``dtype=np.float32`` computes the plain iterations (and the grouped path's jump
+    products) in float32, about half their time; a trajectory that passes near a clip then
+    moves by more than float32's rounding (up to 2e-3 over a year, docs/controller.md), and
+    ``u``, ``y`` are stored as ``dtype``.
+
+    ``workers`` processes share the grouped path's settings (default: the CPUs this process
+    may use when the sweep is large enough to repay starting them, else none; 1 runs them in
+    this process). Each setting's result does not depend on it.
     """
     C_hat = np.asarray(C_hat, dtype=float)
     m3, n3 = C_hat.shape
@@ -647,11 +653,55 @@ def run_batch(C_hat, y_des, D, weights, *, adjacency, e, iterations: int = 30, u
         X0 = np.repeat(initial_u(u0, N)[None, :], S, axis=0)  # (S, 3N)
     pwv = np.asarray(power_w, dtype=float).reshape(-1) if power_w is not None else e
     symmetric = Cp is C_hat or np.array_equal(Cp, C_hat)
+    n_workers = _workers(workers, float(S) * T * n3 * n3)
     if accelerate and symmetric:
         return _batch_grouped(C_hat, G0, y_des, D, Wt, etas, e, adj, K, X0, pwv, record,
-                              np.dtype(dtype))
+                              np.dtype(dtype), n_workers)
     return _batch_plain(C_hat, Cp, y_des, D, Wt, etas, e, adj, K, X0, pwv, record,
                         np.dtype(dtype))
+
+
+#: Below this much work (settings x steps x (3N)^2, about a second of products on one core)
+#: run_batch's default stays in this process: starting worker processes costs ~0.5 s.
+_PARALLEL_MIN_WORK = 2e9
+
+
+def _workers(workers, work: float) -> int:
+    """The process count for :func:`run_batch`: ``workers``, or (None) the CPUs this process
+    may use when there is enough ``work`` to repay starting them, else 1."""
+    if workers is None:
+        if work < _PARALLEL_MIN_WORK:
+            return 1
+        import os
+        try:
+            return max(1, len(os.sched_getaffinity(0)))
+        except AttributeError:  # pragma: no cover - not Linux
+            return max(1, os.cpu_count() or 1)
+    if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 1:
+        raise ValueError(f"workers must be an integer >= 1 (or None for every CPU), got {workers!r}")
+    return int(workers)
+
+
+def _channel_blocks(Q2):
+    """The three (N, N) channel blocks of ``Q2`` when channel k of a fixture is read only in
+    channel k (a baked bundle's ``C``: the renderer's RGB channels are independent, docs/
+    bundle.md), so that ``Q2 u`` costs a third of the full product; None when any reading
+    mixes channels (a calibrated crosstalk, say)."""
+    N = Q2.shape[0] // 3
+    Q4 = Q2.reshape(N, 3, N, 3)
+    off = ~np.eye(3, dtype=bool)
+    if np.any(Q4.transpose(1, 3, 0, 2)[off]):   # (6, N, N): the blocks k != k'
+        return None
+    return [np.ascontiguousarray(Q4[:, k, :, k]) for k in range(3)]
+
+
+def _sparse_if_sparse(lap):
+    """The Laplacian as a CSR matrix when at most a quarter of it is non-zero (a fixture has
+    a few neighbours: its product is then ~3x cheaper than the dense one), else as given."""
+    if np.count_nonzero(lap) > 0.25 * lap.size:
+        return lap
+    from scipy.sparse import csr_matrix
+    return csr_matrix(lap)
 
 
 class _PlainColumns:
@@ -662,8 +712,9 @@ class _PlainColumns:
     with per-column weights (the Laplacian product covers all columns in one go)."""
 
     def __init__(self, Q2, lap, Wt, etas, dt):
-        self.Q2, self.lap, self.dt = Q2.astype(dt), lap.astype(dt), dt
+        self.Q2, self.lap, self.dt = Q2.astype(dt), _sparse_if_sparse(lap.astype(dt)), dt
         self.n3 = Q2.shape[0]
+        self.blocks = _channel_blocks(self.Q2)
         self.wc_all = 2.0 * Wt[:, 0]                      # 2 aUc
         self.wb_all = 2.0 * Wt[:, 1] / 3.0 - 2.0 * Wt[:, 0]  # 2 aUb/3 - 2 aUc
         self.etas = etas
@@ -671,12 +722,18 @@ class _PlainColumns:
     def grad(self, X, Lt, wc, wb, out):
         """out = 2 C_hat^T C X + R_s X + Lt, column by column (Lt: the linear terms)."""
         N, S = self.n3 // 3, X.shape[1]
-        np.matmul(self.Q2, X, out=out)
         X3 = X.reshape(N, 3, S)
-        bb = X3.sum(axis=1)
-        bb *= self.dt.type(1.0 / 3.0)                     # brightness b
+        if self.blocks is None:
+            np.matmul(self.Q2, X, out=out)
+        else:  # channel k only sees channel k: three (N x N) products on strided views
+            o3 = out.reshape(N, 3, S)
+            for k, Qk in enumerate(self.blocks):
+                np.matmul(Qk, X3[:, k, :], out=o3[:, k, :])
+        bb = X3[:, 0] + X3[:, 1]                          # (a strided sum is 5x slower)
+        bb += X3[:, 2]
+        bb *= wb[None, :] * self.dt.type(1.0 / 3.0)       # (2 aUb/3 - 2 aUc) b
         Wm = X3 * wc[None, None, :]
-        Wm += (bb * wb[None, :])[:, None, :]              # 2 aUc c + (2 aUb / 3) b
+        Wm += bb[:, None, :]                              # 2 aUc c + (2 aUb / 3) b
         out += (self.lap @ Wm.reshape(N, 3 * S)).reshape(self.n3, S)
         out += Lt
         return out
@@ -692,8 +749,7 @@ class _PlainColumns:
             self.grad(X, Lt, wc, wb, G)
             G *= eta_row
             X -= G
-            np.maximum(X, 0.0, out=X)
-            np.minimum(X, 1.0, out=X)
+            _clip(X, 0.0, 1.0, out=X)
         return X
 
 
@@ -736,7 +792,8 @@ def _batch_plain(C_hat, Cp, y_des, D, Wt, etas, e, adj, K, X0, pwv, record, dt):
                       jumps=np.zeros(S, dtype=np.intp))
 
 
-def _batch_grouped(C_hat, G0, y_des, D, Wt, etas, e, adj, K, X0, pwv, record, dt):
+def _batch_grouped(C_hat, G0, y_des, D, Wt, etas, e, adj, K, X0, pwv, record, dt,
+                   workers):
     """Settings grouped by (aUc, aUb, eta); each group shares H and the jump operator.
 
     Per step, for every group (its settings are rows a:b of X, (S, 3N)), one product
@@ -747,8 +804,11 @@ def _batch_grouped(C_hat, G0, y_des, D, Wt, etas, e, adj, K, X0, pwv, record, dt
 
         g = H u + lin_t + aE e,   J = u . (H u / 2 + lin_t + aE e) + ||d_t - y_des||^2
 
-    (J is quadratic with Hessian H). Groups are processed in chunks whose operators fit
-    in :data:`_GROUP_OPS_BYTES`; settings are independent, so chunks run one after another.
+    (J is quadratic with Hessian H). Settings are independent: the groups are dealt out,
+    interleaved, to parts whose operators fit in :data:`_GROUP_OPS_BYTES` together, and
+    ``workers`` processes run the parts (:func:`_map_parts`; threads, where processes
+    cannot be forked safely, were measured 1.2x slower: the per-step Python work holds the
+    GIL).
     """
     T, m3 = D.shape
     S, n3 = X0.shape
@@ -757,8 +817,8 @@ def _batch_grouped(C_hat, G0, y_des, D, Wt, etas, e, adj, K, X0, pwv, record, dt
     gid = np.array([keys.setdefault((float(w[0]), float(w[1]), float(h)), len(keys))
                     for w, h in zip(Wt, etas)], dtype=np.intp)
     order = np.argsort(gid, kind="stable")
-    per_group = 3 * n3 * n3 * 8
-    groups_per_chunk = max(1, _GROUP_OPS_BYTES // per_group)
+    per_group = 4 * n3 * n3 * 8                         # M_K (2 dtypes), V, |V|
+    groups_per_chunk = max(1, _GROUP_OPS_BYTES // (per_group * workers))
     key_list = list(keys)
     Us = np.empty((S, T, n3), dtype=dt) if record else None
     Ys = np.empty((S, T, m3), dtype=dt) if record else None
@@ -769,11 +829,14 @@ def _batch_grouped(C_hat, G0, y_des, D, Wt, etas, e, adj, K, X0, pwv, record, dt
     Q2 = 2.0 * G0
     Lin = 2.0 * ((D - y_des) @ C_hat)                     # (T, 3N)
     c0 = np.einsum("tm,tm->t", D - y_des, D - y_des)      # ||d_t - y_des||^2
-    for g0 in range(0, len(key_list), groups_per_chunk):
-        chunk_groups = range(g0, min(len(key_list), g0 + groups_per_chunk))
-        rows = order[np.isin(gid[order], chunk_groups)]  # settings of the chunk, group order
-        res = _grouped_chunk(rows, gid, key_list, chunk_groups, Q2, lapd, Lin, c0, C_hat, D,
-                             Wt, etas, e, adj, K, X0, pwv, record, np.dtype(float))
+    n_parts = max(1, min(workers, len(key_list)))
+    n_parts *= -(-len(key_list) // (n_parts * groups_per_chunk))  # each part fits its share
+    parts = [list(range(p, len(key_list), n_parts)) for p in range(n_parts)]  # interleaved
+
+    args = (gid, key_list, Q2, lapd, Lin, c0, C_hat, D, Wt, etas, e, adj, K, X0, pwv,
+            record, dt)
+    jobs = [(order[np.isin(gid[order], groups)], groups) for groups in parts]  # group order
+    for (rows, _), res in zip(jobs, _map_parts(args, jobs, workers)):
         PW[rows], Jt[rows], KK[rows], u_final[rows], jumps[rows] = res[:5]
         if record:
             Us[rows], Ys[rows] = res[5], res[6]
@@ -781,87 +844,152 @@ def _batch_grouped(C_hat, G0, y_des, D, Wt, etas, e, adj, K, X0, pwv, record, dt
                       jumps=jumps)
 
 
+def _map_parts(args, jobs, workers):
+    """:func:`_grouped_chunk` for each ``(rows, groups)`` of ``jobs`` with the shared
+    ``args``, in order: in this process, or on ``workers`` forked processes where forking is
+    safe (Linux, and this process runs no other thread), else on ``workers`` threads (a
+    server, Blender). Either way each worker runs BLAS on one thread. (Spawned processes
+    would re-run a user's script that lacks a ``__main__`` guard.)"""
+    if workers <= 1 or len(jobs) <= 1:
+        for rows, groups in jobs:
+            yield _part(rows, groups, args)
+        return
+    import multiprocessing
+    import threading
+    from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
+
+    from threadpoolctl import threadpool_limits
+    rows, groups = [r for r, _ in jobs], [g for _, g in jobs]
+    if threading.active_count() == 1 and "fork" in multiprocessing.get_all_start_methods():
+        pool = ProcessPoolExecutor(max_workers=workers, initializer=_one_blas_thread,
+                                   mp_context=multiprocessing.get_context("fork"))
+    else:
+        pool = ThreadPoolExecutor(max_workers=workers)
+    with threadpool_limits(limits=1, user_api="blas"), pool:
+        yield from pool.map(_part, rows, groups, [args] * len(jobs))
+
+
+def _one_blas_thread():
+    from threadpoolctl import threadpool_limits
+    threadpool_limits(limits=1, user_api="blas")
+
+
+def _part(rows, groups, args):
+    (gid, key_list, Q2, lapd, Lin, c0, C_hat, D, Wt, etas, e, adj, K, X0, pwv, record,
+     dt) = args
+    return _grouped_chunk(rows, gid, key_list, groups, Q2, lapd, Lin, c0, C_hat, D, Wt, etas,
+                          e, adj, K, X0, pwv, record, dt)
+
+
 def _grouped_chunk(rows, gid, key_list, chunk_groups, Q2, lapd, Lin, c0, C_hat, D, Wt, etas,
                    e, adj, K, X0, pwv, record, dt):
     """The whole time loop for the settings ``rows`` (sorted by group); see _batch_grouped.
-    The states, operators and plain iterations are in ``dt`` (float64 from run_batch: J
-    from ``H u`` loses the accuracy float32 would need), the decompositions and the figures
-    in float64."""
+
+    Per step: ``H u`` for every setting from one shared product (``2 C_hat^T C`` is common
+    to all; the regulariser is a Laplacian product with per-setting weights), the gradient
+    ``g_0 = H u + lin_t + aE e``, then the jumps ``M_K g_0`` of all groups as one batched
+    product: the settings sit in a (G, S_max) table of slots (a group with fewer settings
+    pads with a zero row that is never read back). The states, ``H u`` and the figures are
+    float64; the jump products and the plain iterations are in ``dt`` (float32 halves their
+    cost at ~1e-6 relative accuracy)."""
     T, m3 = D.shape
     n3 = Q2.shape[0]
     N = n3 // 3
     S = len(rows)
     g_rows = gid[rows]
-    X = X0[rows].astype(dt)                               # (S, 3N), group order
+    groups = list(chunk_groups)
+    G = len(groups)
+    spans = [(int(np.searchsorted(g_rows, q, "left")), int(np.searchsorted(g_rows, q, "right")))
+             for q in groups]
+    sizes = np.array([b - a for a, b in spans])
+    slot = np.full((G, max(1, int(sizes.max()))), S, dtype=np.intp)  # S: the padding row
+    for j, (a, b) in enumerate(spans):
+        slot[j, :b - a] = np.arange(a, b)
+    valid = (slot < S).ravel()                 # slot[valid] is 0..S-1 in order
+    row_group = np.repeat(np.arange(G), sizes)  # each setting's group (index in the chunk)
+    Xs = X0[rows].astype(float)                 # (S, 3N), group order
     aE = Wt[rows, 2]
     eta_r = etas[rows]
-    ops = []                                              # (a, b, OpT, Mk or None)
-    aE_Mke = np.zeros((S, n3))
-    can_jump = np.zeros(S, dtype=bool)
-    for q in chunk_groups:
-        a, b = np.searchsorted(g_rows, q, "left"), np.searchsorted(g_rows, q, "right")
+    Mk = np.zeros((G, n3, n3))
+    V = np.zeros((G, n3, n3))
+    s_mk = np.zeros((G, n3))
+    jump_g = np.zeros(G, dtype=bool)
+    for j, q in enumerate(groups):
         aUc, aUb, eta_q = key_list[q]
-        H = Q2 + regulariser_matrix(adj, N, (aUc, aUb, 0.0))
-        parts = _jump_parts(H, eta_q, K)
+        parts = _jump_parts(Q2 + regulariser_matrix(adj, N, (aUc, aUb, 0.0)), eta_q, K)
         if parts is None:
-            ops.append((a, b, H.astype(dt), None))
             continue
-        V, s_mk, s_mkh, _ = parts
-        Mk = (V * s_mk) @ V.T
-        MkH = (V * s_mkh) @ V.T
-        ops.append((a, b, np.hstack([H, MkH]).astype(dt), Mk))
-        aE_Mke[a:b] = aE[a:b, None] * (Mk @ e)[None, :]  # Mk is used for every block of steps
-        can_jump[a:b] = True
-    aE_Mke = aE_Mke.astype(dt)
+        V[j], s_mk[j] = parts[0], parts[1]
+        Mk[j] = (V[j] * s_mk[j]) @ V[j].T
+        jump_g[j] = True
+    absV = np.abs(V)
+    Mk_dt = Mk.astype(dt)
+    can_jump = jump_g[row_group]
+    aE_e = aE[:, None] * e[None, :]
     pc = _PlainColumns(Q2, lapd, Wt[rows], eta_r, dt)
-    P = np.zeros((S, 2 * n3), dtype=dt)
-    HX, Delta = P[:, :n3], P[:, n3:]
     PW, Jt, KK = np.empty((S, T)), np.empty((S, T)), np.empty((S, T))
     Us = np.empty((S, T, n3)) if record else None
     Ys = np.empty((S, T, m3)) if record else None
-    block = 256
-    MkLin: list = []
     n_jumps = np.zeros(S, dtype=np.intp)
+    g0 = np.zeros((S + 1, n3), dtype=dt)        # the last row pads the slot table
+    HX = np.empty((S, n3))
+    Xt, HXt = np.empty((n3, S)), np.empty((n3, S))
+    pc64 = pc if np.dtype(dt) == np.float64 else _PlainColumns(Q2, lapd, Wt[rows], eta_r, np.dtype(float))
 
-    def products():
-        for a, b, OpT, _ in ops:
-            if b > a:
-                P[a:b, :OpT.shape[1]] = X[a:b] @ OpT
+    def hessian_products():
+        """``HX = H_s u_s`` for every setting s, as the plain iterations compute it (the
+        states as columns: channel blocks and the sparse Laplacian apply)."""
+        np.copyto(Xt, Xs.T)
+        pc64.grad(Xt, 0.0, pc64.wc_all, pc64.wb_all, HXt)
+        np.copyto(HX, HXt.T)
 
     def figures(t):
         """J, kkt, power (and u, y) of step t from X (its end) and HX = H X."""
-        Xd, HXd = X.astype(float, copy=False), HX.astype(float, copy=False)
-        lin = Lin[t][None, :] + aE[:, None] * e[None, :]
-        g = HXd + lin
-        Jt[:, t] = np.einsum("ij,ij->i", Xd, 0.5 * HXd + lin) + c0[t]
-        step = Xd - np.clip(Xd - eta_r[:, None] * g, 0.0, 1.0)
+        lin = Lin[t][None, :] + aE_e
+        g = HX + lin
+        Jt[:, t] = np.einsum("ij,ij->i", Xs, 0.5 * HX + lin) + c0[t]
+        step = Xs - np.clip(Xs - eta_r[:, None] * g, 0.0, 1.0)
         KK[:, t] = np.sqrt(np.einsum("ij,ij->i", step, step)) / eta_r
-        PW[:, t] = Xd @ pwv
+        PW[:, t] = Xs @ pwv
         if record:
-            Us[:, t] = Xd
-            Ys[:, t] = Xd @ C_hat.T + D[t]
+            Us[:, t] = Xs
+            Ys[:, t] = Xs @ C_hat.T + D[t]
+
+    def per_channel(idx, grad):
+        """Test 2 of the exact jump for the settings ``idx`` (the ball failed): no clip in
+        iteration 1 and ``|V| (s_mk |V^T g_0|) <= min(u, 1 - u)`` channel by channel."""
+        xi = Xs[idx]
+        v = xi - eta_r[idx, None] * grad[idx]
+        inside = (v.min(axis=1) >= 0.0) & (v.max(axis=1) <= 1.0)
+        idx, xi = idx[inside], xi[inside]
+        keep = np.zeros(idx.size, dtype=bool)
+        rg = row_group[idx]
+        for j in np.unique(rg):
+            m = rg == j
+            bound = (np.abs(grad[idx[m]] @ V[j]) * s_mk[j]) @ absV[j].T
+            keep[m] = np.all((bound <= xi[m]) & (bound <= 1.0 - xi[m]), axis=1)
+        return idx[keep]
 
     for t in range(T):
-        if t % block == 0:  # M_K lin_t for the next block of steps, one product per group
-            MkLin = [None if Mk is None else (Lin[t:t + block] @ Mk).astype(dt)
-                     for _, _, _, Mk in ops]
-        products()
+        hessian_products()
         if t:
             figures(t - 1)
-        for (a, b, _, Mk), ml in zip(ops, MkLin):
-            if Mk is not None and b > a:
-                Delta[a:b] += ml[t % block]
-        Delta += aE_Mke
+        grad = HX + Lin[t][None, :] + aE_e      # g_0 of this step, float64
+        g0[:S] = grad
+        Delta = np.matmul(g0[slot], Mk_dt).reshape(-1, n3)[valid]   # M_K g_0
         r = np.sqrt(np.einsum("ij,ij->i", Delta, Delta))
-        ok = can_jump & (X.min(axis=1) >= r) & (X.max(axis=1) <= 1.0 - r)
-        X[ok] -= Delta[ok]
+        ok = can_jump & (Xs.min(axis=1) >= r) & (Xs.max(axis=1) <= 1.0 - r)
+        more = np.flatnonzero(can_jump & ~ok)
+        if more.size:
+            ok[per_channel(more, grad)] = True
+        Xs[ok] -= Delta[ok]
         n_jumps += ok
         if not ok.all():
             idx = np.flatnonzero(~ok)
-            Xc = np.ascontiguousarray(X[idx].T)
+            Xc = np.ascontiguousarray(Xs[idx].T, dtype=dt)
             Lt = (Lin[t][:, None] + e[:, None] * aE[idx][None, :]).astype(dt)
-            X[idx] = pc.iterate(Xc, Lt, K, idx).T
-    products()
+            Xs[idx] = pc.iterate(Xc, Lt, K, idx).T
+    hessian_products()
     figures(T - 1)
-    out = (PW, Jt, KK, X.astype(float), n_jumps)
+    out = (PW, Jt, KK, Xs.copy(), n_jumps)
     return out + ((Us, Ys) if record else ())

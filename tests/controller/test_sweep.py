@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+import threading
+
 import numpy as np
 import pytest
 
@@ -80,3 +82,70 @@ def test_grouped_sweep_with_an_explicit_step_size_and_no_daylight(toy):
         np.testing.assert_allclose(bt.u[s], tr.u, atol=1e-11)
         np.testing.assert_allclose(bt.J[s], tr.J, rtol=1e-9, atol=1e-10)
     assert bt.jumps.sum() > 0
+
+
+def _crosstalk(b):
+    """The toy room's C with a colour sensor's crosstalk (each reading mixes the channels),
+    so that no channel block of 2 C^T C vanishes and the full products run."""
+    X = np.array([[0.9, 0.08, 0.02], [0.05, 0.9, 0.05], [0.02, 0.1, 0.88]])
+    M = b.C.shape[0] // 3
+    return np.kron(np.eye(M), X) @ b.C
+
+
+def test_grouped_sweep_with_crosstalk_on_several_threads_equals_run(toy_sunny):
+    """Mixed channels (the full-product path) in one process, on three forked processes and
+    on two threads (called from a thread, where forking is unsafe): each setting equals its
+    own run whatever the workers; the batch never jumps a step that ``run`` iterates
+    (``run`` jumps on exactly the clip-free steps, so that is the most it may)."""
+    b = toy_sunny
+    C = _crosstalk(b)
+    assert loop._channel_blocks(2.0 * C.T @ C) is None
+    e, y_des = _args(b)
+    y_des = C @ np.tile([0.48, 0.5, 0.52], b.n_fixtures)
+    W = _grid()
+    kw = dict(adjacency=b.adjacency_index, e=e, power_w=b.power_w)
+    one = run_batch(C, y_des, b.D, W, workers=1, **kw)
+    three = run_batch(C, y_des, b.D, W, workers=3, **kw)        # forked processes
+    in_thread = {}                                                # threads: not safe to fork
+    th = threading.Thread(target=lambda: in_thread.update(
+        bt=run_batch(C, y_des, b.D, W, workers=2, **kw)))
+    th.start()
+    th.join()
+    for other in (three, in_thread["bt"]):
+        np.testing.assert_allclose(other.u, one.u, atol=1e-13)
+        np.testing.assert_array_equal(other.jumps, one.jumps)
+    for s, w in enumerate(W):
+        tr = run(C, y_des, LinearPlant(C, b.D), b.n_times, adjacency=b.adjacency_index, e=e,
+                 weights=Weights(*w), power_w=b.power_w)
+        _assert_same(one, s, tr)
+        assert one.jumps[s] <= tr.jumps
+    assert 0 < one.jumps.sum() < len(W) * b.n_times
+
+
+def test_channel_blocks_reproduce_the_full_product(toy):
+    """A baked room's 2 C^T C has no channel-mixing blocks: the three (N, N) blocks give the
+    same product as the full matrix; one mixing entry turns them off."""
+    Q2 = 2.0 * toy.C.T @ toy.C
+    blocks = loop._channel_blocks(Q2)
+    assert blocks is not None and len(blocks) == 3
+    X = np.random.default_rng(2).uniform(size=(Q2.shape[0], 7))
+    N = Q2.shape[0] // 3
+    out = np.stack([blocks[k] @ X.reshape(N, 3, 7)[:, k] for k in range(3)], axis=1)
+    np.testing.assert_allclose(out.reshape(-1, 7), Q2 @ X, rtol=1e-13, atol=1e-13)
+    Q2[0, 1] = Q2[1, 0] = 1e-12
+    assert loop._channel_blocks(Q2) is None
+
+
+def test_grouped_float32_and_bad_workers(toy_sunny):
+    """float32 (the jump products and plain iterations) stays within 1e-4 of float64 over a
+    day; a thread count that is not a positive integer is refused, naming the argument."""
+    b = toy_sunny
+    e, y_des = _args(b)
+    kw = dict(adjacency=b.adjacency_index, e=e, power_w=b.power_w)
+    f64 = run_batch(b.C, y_des, b.D, _grid(), **kw)
+    f32 = run_batch(b.C, y_des, b.D, _grid(), dtype=np.float32, **kw)
+    assert f32.u.dtype == np.float32
+    np.testing.assert_allclose(f32.u, f64.u, atol=1e-4)
+    for bad in (0, -1, 1.5, "2", True):
+        with pytest.raises(ValueError, match="workers"):
+            run_batch(b.C, y_des, b.D, _grid(), workers=bad, **kw)
