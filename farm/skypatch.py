@@ -37,10 +37,10 @@ def patch_bounds(mf: int, k: int) -> dict[str, float]:
             "azimuth_deg": float(p.azimuth_deg[k]), "az_width_deg": float(p.az_width_deg[k])}
 
 
-def set_world_patch(scene: Any, bounds: dict[str, float], *, north_deg: float = 0.0,
-                    radiance: float = 1.0, map_resolution: int = 256) -> None:
-    """The World emits ``radiance`` inside the patch ``bounds`` (:func:`patch_bounds`) and
-    nothing elsewhere (module docstring). Rebuilds its own nodes on every call."""
+def _world_nodes(scene: Any):
+    """The World's node tree emptied of this module's nodes and the Background's links,
+    with ``node(kind)`` and ``math_node(op, a, b)`` helpers that add (named) nodes to it.
+    Returns ``(world, node_tree, background, node, math_node)``."""
     from . import render as R
 
     w = R._world(scene)
@@ -70,10 +70,23 @@ def set_world_patch(scene: Any, bounds: dict[str, float], *, north_deg: float = 
                 nt.links.new(x, n.inputs[i])
         return n.outputs[0]
 
+    return w, nt, bg, node, math_node
+
+
+def _direction(node, nt):
+    """The ray's direction in the room frame (Texture Coordinate.Generated) and its x, y, z."""
     tc = node("ShaderNodeTexCoord")
     sep = node("ShaderNodeSeparateXYZ")
     nt.links.new(tc.outputs["Generated"], sep.inputs[0])
-    x, y, z = sep.outputs[0], sep.outputs[1], sep.outputs[2]
+    return tc.outputs["Generated"], sep.outputs[0], sep.outputs[1], sep.outputs[2]
+
+
+def set_world_patch(scene: Any, bounds: dict[str, float], *, north_deg: float = 0.0,
+                    radiance: float = 1.0, map_resolution: int = 256) -> None:
+    """The World emits ``radiance`` inside the patch ``bounds`` (:func:`patch_bounds`) and
+    nothing elsewhere (module docstring). Rebuilds its own nodes on every call."""
+    w, nt, bg, node, math_node = _world_nodes(scene)
+    _, x, y, z = _direction(node, nt)
     alt = math_node("ARCSINE", z)
     lo, hi = math.radians(bounds["alt_lo_deg"]), math.radians(bounds["alt_hi_deg"])
     inside = math_node("MULTIPLY", math_node("GREATER_THAN", alt, lo - 1e-7),
@@ -92,4 +105,34 @@ def set_world_patch(scene: Any, bounds: dict[str, float], *, north_deg: float = 
     w.cycles.sample_map_resolution = int(map_resolution)
 
 
-__all__ = ["patch_bounds", "set_world_patch"]
+def set_world_perez(scene: Any, sky: dict[str, Any], *, map_resolution: int = 1024) -> None:
+    """The World as one hour's continuous Perez all-weather sky (no patches): radiance
+    ``scale * (1 + a exp(b / cos theta)) (1 + c exp(d gamma) + e cos^2 gamma)`` above the
+    horizon (theta the ray's zenith angle, gamma its angle to the sun, eq. 1 of Perez et al.
+    1993, as ``climate/perez.relative_luminance``) and a uniform ``ground`` below, in
+    W/m^2/sr. ``sky`` is :func:`lightloop.farm.validation.sky_hours.hour_sky`'s dict
+    (``coefficients`` a..e, ``sun_room`` the sun's unit vector in the room frame, ``scale``,
+    ``ground``). A finer importance map than a patch's: the circumsolar peak is small."""
+    a, b, c, d, e = (float(v) for v in sky["coefficients"])
+    w, nt, bg, node, math_node = _world_nodes(scene)
+    vec, _, _, z = _direction(node, nt)
+    dot = node("ShaderNodeVectorMath", operation="DOT_PRODUCT")
+    nt.links.new(vec, dot.inputs[0])
+    dot.inputs[1].default_value = tuple(float(v) for v in sky["sun_room"])
+    cg = math_node("MINIMUM", math_node("MAXIMUM", dot.outputs["Value"], -1.0), 1.0)
+    gamma = math_node("ARCCOSINE", cg)
+    inv = math_node("DIVIDE", 1.0, math_node("MAXIMUM", z, 1e-4))
+    grad = math_node("ADD", 1.0, math_node("MULTIPLY", a, math_node("EXPONENT", math_node("MULTIPLY", b, inv))))
+    ind = math_node("ADD", math_node("ADD", 1.0, math_node("MULTIPLY", c, math_node(
+        "EXPONENT", math_node("MULTIPLY", d, gamma)))), math_node("MULTIPLY", e, math_node("MULTIPLY", cg, cg)))
+    lsky = math_node("MULTIPLY", math_node("MULTIPLY", grad, ind), float(sky["scale"]))
+    up = math_node("GREATER_THAN", z, 0.0)
+    down = math_node("SUBTRACT", 1.0, up)
+    strength = math_node("ADD", math_node("MULTIPLY", up, math_node("MAXIMUM", lsky, 0.0)),
+                         math_node("MULTIPLY", down, float(sky["ground"])))
+    nt.links.new(strength, bg.inputs["Strength"])
+    w.cycles.sampling_method = "MANUAL"
+    w.cycles.sample_map_resolution = int(map_resolution)
+
+
+__all__ = ["patch_bounds", "set_world_patch", "set_world_perez"]

@@ -139,3 +139,46 @@ def test_the_workplane_coefficients_match_rfluxmtx_on_the_exported_room(baked, t
     assert np.median(np.abs(ratio - 1)) < 0.03 and np.all(np.abs(ratio - 1) < 0.12), ratio
     big = rad > 0.05 * rad.max()
     assert big.sum() > 50 and np.median(np.abs(ours[big] / rad[big] - 1)) < 0.06
+
+
+def test_the_patch_sky_against_each_hours_continuous_sky(baked):
+    """The discretisation error of the patch sky in a Cycles room (docs/validation.md): the
+    bake's own sky-patch task reads the sensors and workplane points under each picked
+    hour's *continuous* Perez sky (clear, intermediate, overcast; low and high sun) as the
+    World, against ``(sky[t] / 683) D_patch``. A uniform sky (Perez with a = ... = e = 0)
+    has no discretisation error at all, so it measures the two estimates' noise and any
+    difference between a World render and a patch sum; the hours may differ by more (the
+    circumsolar peak inside its patch), and are held to the bounds measured for MF:1."""
+    from lightloop.climate.sky import annual_sky
+    from lightloop.climate.weather import read_weather
+    from lightloop.farm.validation.sky_hours import hour_sky, pick_hours, read_hours, sky_task
+
+    b, _ = baked
+    task = sky_task(Path(b.path).parent / "tinyw.toml", b.path)
+    north = task["params"]["north_deg"]
+    asky = annual_sky(read_weather(), mf=b.daylight.sky_mf)
+    hours = pick_hours(asky)
+    assert len(hours) >= 5
+    uniform = {"coefficients": [0.0] * 5, "sun_room": [0.0, 0.0, 1.0], "scale": 1.0,
+               "ground": 1.0}
+    rows = read_hours(task, [uniform] + [hour_sky(asky, t, north) for t in hours])
+    wp = b.daylight.workplane
+    D = np.hstack([b.daylight.D_patch, wp.D_patch]) * b.lux_per_unit / 683.0  # raw, per W/m^2/sr
+    assert rows.shape[1] == D.shape[1]
+    green = slice(1, None, 3)
+    lit = D[:, green].sum(axis=0) > 0.05 * D[:, green].sum(axis=0).max()
+    ratio_u = rows[0, green][lit] / D[:, green].sum(axis=0)[lit]
+    assert np.median(np.abs(ratio_u - 1)) < 0.03 and np.all(np.abs(ratio_u - 1) < 0.12), ratio_u
+    ours = (asky.sky[hours] / 683.0) @ D                                   # (H, 3S) raw
+    ratio = rows[1:, green][:, lit] / ours[:, green][:, lit]
+    room = rows[1:, green][:, lit].sum(axis=1) / ours[:, green][:, lit].sum(axis=1)
+    print("uniform: median |r-1|", np.median(np.abs(ratio_u - 1)), "max", np.abs(ratio_u - 1).max())
+    for h, t in enumerate(hours):
+        print(asky.times[t], f"eps {asky.condition.epsilon[t]:.2f} el {asky.sun_elevation_deg[t]:.0f}",
+              f"room {room[h]:.4f} median |r-1| {np.median(np.abs(ratio[h] - 1)):.4f} "
+              f"max {np.abs(ratio[h] - 1).max():.4f}")
+    # measured (docs/validation.md): room totals 0.6-3.2 % above the patch sky, per-point
+    # medians 1.4-3.9 %, single points up to 11 % (the uniform sky's noise: 1.3 %, 3.4 %)
+    assert np.all(np.abs(room - 1) < 0.05), room
+    assert np.all(np.median(np.abs(ratio - 1), axis=1) < 0.06), ratio
+    assert np.all(np.abs(ratio - 1) < 0.2), ratio
