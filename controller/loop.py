@@ -796,11 +796,12 @@ def _batch_grouped(C_hat, G0, y_des, D, Wt, etas, e, adj, K, X0, pwv, record, dt
                    workers):
     """Settings grouped by (aUc, aUb, eta); each group shares H and the jump operator.
 
-    Per step, for every group (its settings are rows a:b of X, (S, 3N)), one product
-    ``X_g [H | M_K H]`` gives ``H u`` (the gradient, for the previous step's J and kkt) and
-    ``M_K H u`` (the jump ``delta = M_K H u + M_K lin_t + aE M_K e``); a setting jumps when
-    the ball of radius ``||delta||`` around its ``u`` lies in the box, else it runs the K
-    plain iterations (all such settings together, :class:`_PlainColumns`). The figures::
+    Per step (:func:`_grouped_chunk`): ``H u`` for every setting from one shared product
+    (the gradient ``g_0``, and the previous step's J and kkt), the jumps ``M_K g_0`` of all
+    groups as one batched product; a setting jumps when the ball of radius ``||M_K g_0||``
+    around its ``u`` lies in the box or, failing that, the per-channel bound (test 2 of
+    docs/controller.md, "Exact jump") holds; else it runs the K plain iterations (all such
+    settings together, :class:`_PlainColumns`). The figures::
 
         g = H u + lin_t + aE e,   J = u . (H u / 2 + lin_t + aE e) + ||d_t - y_des||^2
 
