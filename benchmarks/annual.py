@@ -121,10 +121,11 @@ def main(argv=None) -> int:
     rng = np.random.default_rng(0)
     wp = b.daylight.workplane
     cols = rng.integers(0, wp.n_points, 500)
-    Dp = wp.D_patch.reshape(wp.D_patch.shape[0], -1, 3)[:, cols].reshape(wp.D_patch.shape[0], 1500)
-    Ds = wp.D_sun.reshape(wp.D_sun.shape[0], -1, 3)[:, cols].reshape(wp.D_sun.shape[0], 1500)
-    Dd = wp.D_sun_direct if wp.D_sun_direct is not None else wp.D_sun   # LM-83: direct sun only
-    Dd = Dd.reshape(Dd.shape[0], -1, 3)[:, cols].reshape(Dd.shape[0], 1500)
+
+    def at_cols(M):  # the (rows, 3 x points) coefficients of the drawn points
+        return M.reshape(M.shape[0], -1, 3)[:, cols].reshape(M.shape[0], 1500)
+    Dp, Ds = at_cols(wp.D_patch), at_cols(wp.D_sun)
+    Dd = at_cols(wp.D_sun_direct if wp.D_sun_direct is not None else wp.D_sun)  # LM-83: direct only
     t = time.perf_counter()
     lux = b.lux_per_unit * (sky.daylight(Dp, Ds).reshape(8760, 500, 3) @ [0.2126, 0.7152, 0.0722])
     sun = b.lux_per_unit * (sky.daylight(np.zeros_like(Dp), Dd).reshape(8760, 500, 3) @ [0.2126, 0.7152, 0.0722])

@@ -876,13 +876,11 @@ def _one_blas_thread():
 
 
 def _part(rows, groups, args):
-    (gid, key_list, Q2, lapd, Lin, c0, C_hat, D, Wt, etas, e, adj, K, X0, pwv, record,
-     dt) = args
-    return _grouped_chunk(rows, gid, key_list, groups, Q2, lapd, Lin, c0, C_hat, D, Wt, etas,
-                          e, adj, K, X0, pwv, record, dt)
+    """One job of :func:`_map_parts` (a module-level function: a process pool pickles it)."""
+    return _grouped_chunk(rows, groups, *args)
 
 
-def _grouped_chunk(rows, gid, key_list, chunk_groups, Q2, lapd, Lin, c0, C_hat, D, Wt, etas,
+def _grouped_chunk(rows, chunk_groups, gid, key_list, Q2, lapd, Lin, c0, C_hat, D, Wt, etas,
                    e, adj, K, X0, pwv, record, dt):
     """The whole time loop for the settings ``rows`` (sorted by group); see _batch_grouped.
 
@@ -891,8 +889,9 @@ def _grouped_chunk(rows, gid, key_list, chunk_groups, Q2, lapd, Lin, c0, C_hat, 
     ``g_0 = H u + lin_t + aE e``, then the jumps ``M_K g_0`` of all groups as one batched
     product: the settings sit in a (G, S_max) table of slots (a group with fewer settings
     pads with a zero row that is never read back). The states, ``H u`` and the figures are
-    float64; the jump products and the plain iterations are in ``dt`` (float32 halves their
-    cost at ~1e-6 relative accuracy)."""
+    float64; the jump products and the plain iterations are in ``dt`` (float32: about half
+    their cost, but a trajectory passing near a clip moves by more than its rounding; see
+    :func:`run_batch`)."""
     T, m3 = D.shape
     n3 = Q2.shape[0]
     N = n3 // 3
@@ -935,7 +934,8 @@ def _grouped_chunk(rows, gid, key_list, chunk_groups, Q2, lapd, Lin, c0, C_hat, 
     g0 = np.zeros((S + 1, n3), dtype=dt)        # the last row pads the slot table
     HX = np.empty((S, n3))
     Xt, HXt = np.empty((n3, S)), np.empty((n3, S))
-    pc64 = pc if np.dtype(dt) == np.float64 else _PlainColumns(Q2, lapd, Wt[rows], eta_r, np.dtype(float))
+    pc64 = (pc if np.dtype(dt) == np.float64              # H u always in float64
+            else _PlainColumns(Q2, lapd, Wt[rows], eta_r, np.dtype(float)))
 
     def hessian_products():
         """``HX = H_s u_s`` for every setting s, as the plain iterations compute it (the

@@ -15,7 +15,11 @@ bearing ``north`` (``site.north_deg``), so the World's bearing is the room azimu
 coefficient is (nearly) zero there and the ground's own light is in every sky patch's and
 sun patch's coefficient (it reflects what lights it; docs/farm.md, "Daylight coefficients").
 
-``patch_bounds`` is pure (used by the plan); ``set_world_patch`` needs bpy.
+``set_world_perez`` makes the World one hour's continuous Perez sky instead (the same
+direction frame), to measure what the patches cost (``farm/validation/sky_hours.py``).
+
+``patch_bounds`` is pure (used by the plan); ``set_world_patch`` and ``set_world_perez``
+need bpy.
 """
 
 from __future__ import annotations

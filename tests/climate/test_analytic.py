@@ -13,6 +13,7 @@ from lightloop.climate import weather as W
 from lightloop.climate.perez import SkyCondition, sky_luminance
 from lightloop.climate.sky import annual_sky
 from lightloop.farm.validation.closed_forms import F_polygon
+from lightloop.farm.validation.sky_hours import pick_hours
 
 POINTS = np.array([[4.0, 1.0, 0.76], [4.0, 3.0, 0.76], [1.0, 5.0, 0.76], [6.5, 2.0, 0.76]])
 OPEN = A.WindowRoom(transmittance=1.0)       # the Radiance scene has a plain opening
@@ -112,14 +113,7 @@ def test_two_phase_hours_match_dctimestep(radiance, rflux, tmp_path):
     d, _ = rflux
     w = W.read_weather()
     a = annual_sky(w)
-    pick = []
-    for lo, hi in ((1.0, 1.065), (1.5, 4.5), (6.2, 99)):           # overcast .. clear
-        for el_lo, el_hi in ((8, 25), (45, 80)):
-            ok = np.flatnonzero((a.condition.epsilon >= lo) & (a.condition.epsilon < hi)
-                                & (a.sun_elevation_deg > el_lo) & (a.sun_elevation_deg < el_hi)
-                                & (a.diffuse_lux > 2000))
-            if ok.size:
-                pick.append(int(ok[len(ok) // 2]))
+    pick = pick_hours(a)                      # overcast .. clear, low and high sun
     assert len(pick) >= 5
     rows = np.array(pick)
     sub = replace(w, **{k: getattr(w, k)[rows] for k in ("end_seconds", "dni", "dhi", "ghi", "dew_point_c")},
