@@ -56,7 +56,7 @@ def main(argv=None) -> int:
     inter = np.ascontiguousarray(np.moveaxis(planes, 0, -1))  # (N, H, W, 3), the old layout
     un = u.reshape(N, 3)
     t_old = best_of(lambda: np.einsum("nk,nhwk->hwk", un, inter, optimize=True), max(2, a.repeat // 2))
-    del inter
+    inter = None  # free the copy before the next measurement
     F = 16
     U = rng.random((F, 3 * N)).astype(np.float32)
     t_many = best_of(lambda: list(compose_many(basis, U, chunk=F)), max(2, a.repeat // 2)) / F

@@ -338,8 +338,8 @@ def _run_linear(C_hat, G0, y_des, plant, n_steps, K, adj, e, W, etas, u, rng, no
     cache: dict = {}
 
     def operators(q):
-        """(A, M_K H, H, (V, S)) for weight setting q, built on first use (kept for few
-        settings); the last two are None without the exact jump."""
+        """(A, M_K H, H, (V, V^T, |V|, S), rho) for weight setting q, built on first use
+        (kept for few settings); all but A and H are None without the exact jump."""
         if q in cache:
             return cache[q]
         if len(cache) >= _MAX_JUMP_KEYS:
@@ -347,14 +347,15 @@ def _run_linear(C_hat, G0, y_des, plant, n_steps, K, adj, e, W, etas, u, rng, no
         aUc, aUb, eta_q = keys[q]
         H = Q2 + regulariser_matrix(adj, N, (aUc, aUb, 0.0))
         parts = _jump_parts(H, eta_q, K) if use_jump else None
-        MkH = traj = None
+        MkH = traj = rho = None
         if parts is not None:
             V, s_mk, s_mkh, x = parts
             rows = idx == q
             MkLin[rows] = _times_jump_matrix(Lin[rows], V, s_mk)
             MkH = (V * s_mkh) @ V.T
             traj = (V, np.ascontiguousarray(V.T), np.abs(V), _trajectory_weights(x, K))
-        cache[q] = (np.eye(n3) - eta_q * H, MkH, H, traj)
+            rho = np.array([_segment_rho(x, K)])
+        cache[q] = (np.eye(n3) - eta_q * H, MkH, H, traj, rho)
         return cache[q]
 
     U = np.empty((n_steps, n3))
@@ -365,7 +366,7 @@ def _run_linear(C_hat, G0, y_des, plant, n_steps, K, adj, e, W, etas, u, rng, no
         if progress is not None:
             progress("steps", t, n_steps)
         q = idx_list[t]
-        A, MkH, H, traj = operators(q)
+        A, MkH, H, traj, rho = operators(q)
         if law == "apg":
             u = _apg_step_linear(u, H, A, Lin[t], cLin[t], keys[q][2], K)
             U[t] = u
@@ -384,7 +385,8 @@ def _run_linear(C_hat, G0, y_des, plant, n_steps, K, adj, e, W, etas, u, rng, no
             delta = MkH @ u
             delta += MkLin[t]
             r = math.sqrt(float(delta @ delta))
-            if lo >= r and hi <= 1.0 - r:
+            if (lo >= r and hi <= 1.0 - r) or _segment_test(u[None], delta[None],
+                                                             np.array([r]), rho)[0]:
                 u = u - delta
                 U[t] = u
                 jumps += 1
@@ -880,6 +882,58 @@ def _part(rows, groups, args):
     return _grouped_chunk(rows, groups, *args)
 
 
+def _segment_rho(x: np.ndarray, K: int) -> float:
+    """Test 1b's constant for one Hessian (step sizes ``x = eta lambda``): the smallest share
+    of its jump that any eigen-direction has made after one iteration, ``rho = min_j 1 /
+    s_K(x_j)`` (``1/K`` for a zero eigenvalue); see :func:`_segment_test`."""
+    return float(1.0 / _trajectory_weights(x, K)[:, K - 1].max())
+
+
+def _segment_test(X, Delta, r, rho):
+    """Test 1b of the exact jump for rows of states ``X``, their jumps ``Delta`` (``r =
+    ||Delta||``) and their groups' ``rho`` (:func:`_segment_rho`): True where no unclipped
+    iterate can leave the box. No operator is read: a few passes over the rows.
+
+    With ``d = V^T Delta`` the k-th unclipped iterate is ``u_k = u - V (r_k * d)``, where
+    ``r_kj = s_k(x_j) / s_K(x_j)`` rises with k from ``1 / s_K(x_j) >= rho`` to 1. With
+    ``rho_k`` the middle and ``eps_k`` the half-width of the range of ``r_kj`` over j,
+    ``|u_k - (u - rho_k Delta)|_i <= ||V_i|| ||(r_k - rho_k) d|| <= eps_k r`` (V's rows
+    have unit norm, ``||d|| = r``). So ``u_k >= 0`` when ``u_i >= rho_k Delta_i + eps_k r``.
+    In ``t = Delta_i / r`` in [-1, 1] each right side is a line lying at most at ``-rho r``
+    at t = -1 (``eps_k - rho_k = -min_j r_kj``) and at most at ``r`` at t = 1
+    (``rho_k + eps_k = max_j r_kj``), so it lies below their chord
+    ``a r + b Delta_i``, ``a = (1 - rho) / 2``, ``b = (1 + rho) / 2``; the upper side is the
+    mirror image."""
+    rr = r[:, None]
+    a = (0.5 * (1.0 - rho))[:, None] * rr
+    bd = (0.5 * (1.0 + rho))[:, None] * Delta
+    return np.all((X >= a + bd) & (1.0 - X >= a - bd), axis=1)
+
+
+def _float32_margin(n: int) -> float:
+    """Relative margin that makes test 2 computed in float32 an upper bound of the exact
+    one. With ``u = 2^-24``, ``c^ = fl(g^T V^)`` errs by at most ``gamma_(n+3) |V|^T |g|``
+    (the casts of ``g`` and ``V`` and the dot products, any summation order), and
+    ``b^ = fl(|V^| fl(s^ |c^|))`` underestimates ``|V| (s |c^|)`` by at most a factor
+    ``1 + gamma_(n+4)`` (all terms are non-negative), so the exact bound is at most
+    ``b^ (1 + tol) + tol ||g||_inf (|V| s |V|^T 1)`` with ``tol = 2 (n + 4) u`` (twice
+    ``gamma_(n+4)``, for the float64 rounding of the correction itself)."""
+    return 2.0 * (n + 4) * 2.0 ** -24
+
+
+def _safe_bound(b32, g, wq, tol):
+    """The float32 test-2 bound ``b32`` (rows) raised to a sure upper bound of the exact one
+    (:func:`_float32_margin`; ``g`` the rows' gradients, ``wq`` their ``|V| s |V|^T 1``)."""
+    gmax = np.abs(g).max(axis=1)
+    return b32 * (1.0 + tol) + (tol * gmax[:, None]) * wq + 1e-30
+
+
+#: Test 2 runs as one batched pair of products over every group when at least this share of
+#: the settings needs it (the products are bound by reading the operators, not by rows),
+#: else group by group.
+_BATCHED_TEST2_SHARE = 0.25
+
+
 def _grouped_chunk(rows, chunk_groups, gid, key_list, Q2, lapd, Lin, c0, C_hat, D, Wt, etas,
                    e, adj, K, X0, pwv, record, dt):
     """The whole time loop for the settings ``rows`` (sorted by group); see _batch_grouped.
@@ -914,6 +968,7 @@ def _grouped_chunk(rows, chunk_groups, gid, key_list, Q2, lapd, Lin, c0, C_hat, 
     V = np.zeros((G, n3, n3))
     s_mk = np.zeros((G, n3))
     jump_g = np.zeros(G, dtype=bool)
+    rho = np.zeros(G)
     for j, q in enumerate(groups):
         aUc, aUb, eta_q = key_list[q]
         parts = _jump_parts(Q2 + regulariser_matrix(adj, N, (aUc, aUb, 0.0)), eta_q, K)
@@ -921,8 +976,20 @@ def _grouped_chunk(rows, chunk_groups, gid, key_list, Q2, lapd, Lin, c0, C_hat, 
             continue
         V[j], s_mk[j] = parts[0], parts[1]
         Mk[j] = (V[j] * s_mk[j]) @ V[j].T
+        rho[j] = _segment_rho(parts[3], K)
         jump_g[j] = True
+    # test 2 runs in float32 (it reads two operators per group each step; at 10 settings a
+    # group the products are bound by memory, so half the bytes is about half the time)
+    # with a rigorous margin for its rounding (:func:`_float32_margin`)
+    V32 = V.astype(np.float32)
+    absV32T = np.abs(V32).transpose(0, 2, 1)
+    s32 = s_mk.astype(np.float32)
     absV = np.abs(V)
+    wq = np.einsum("gij,gj->gi", absV, s_mk * absV.sum(axis=1))  # |V| s |V|^T 1
+    del absV
+    tol = _float32_margin(n3)
+    pos = np.flatnonzero(valid)                 # slot-table position of each setting
+    g32 = np.zeros((S + 1, n3), dtype=np.float32)
     Mk_dt = Mk.astype(dt)
     can_jump = jump_g[row_group]
     aE_e = aE[:, None] * e[None, :]
@@ -958,17 +1025,28 @@ def _grouped_chunk(rows, chunk_groups, gid, key_list, Q2, lapd, Lin, c0, C_hat, 
 
     def per_channel(idx, grad):
         """Test 2 of the exact jump for the settings ``idx`` (the ball failed): no clip in
-        iteration 1 and ``|V| (s_mk |V^T g_0|) <= min(u, 1 - u)`` channel by channel."""
+        iteration 1 and ``|V| (s_mk |V^T g_0|) <= min(u, 1 - u)`` channel by channel, the
+        bound computed in float32 and raised by its worst-case rounding."""
         xi = Xs[idx]
         v = xi - eta_r[idx, None] * grad[idx]
         inside = (v.min(axis=1) >= 0.0) & (v.max(axis=1) <= 1.0)
         idx, xi = idx[inside], xi[inside]
-        keep = np.zeros(idx.size, dtype=bool)
+        if not idx.size:
+            return idx
+        np.copyto(g32[:S], grad[:S], casting="same_kind")
         rg = row_group[idx]
-        for j in np.unique(rg):
-            m = rg == j
-            bound = (np.abs(grad[idx[m]] @ V[j]) * s_mk[j]) @ absV[j].T
-            keep[m] = np.all((bound <= xi[m]) & (bound <= 1.0 - xi[m]), axis=1)
+        if idx.size >= _BATCHED_TEST2_SHARE * S:   # one batched pair of products
+            cb = np.matmul(g32[slot], V32)
+            np.abs(cb, out=cb)
+            cb *= s32[:, None, :]
+            b32 = np.matmul(cb, absV32T).reshape(-1, n3)[pos[idx]]
+        else:
+            b32 = np.empty((idx.size, n3), dtype=np.float32)
+            for j in np.unique(rg):
+                m = rg == j
+                b32[m] = (np.abs(g32[idx[m]] @ V32[j]) * s32[j]) @ absV32T[j]
+        bound = _safe_bound(b32, grad[idx], wq[rg], tol)
+        keep = np.all((bound <= xi) & (bound <= 1.0 - xi), axis=1)
         return idx[keep]
 
     for t in range(T):
@@ -980,7 +1058,11 @@ def _grouped_chunk(rows, chunk_groups, gid, key_list, Q2, lapd, Lin, c0, C_hat, 
         Delta = np.matmul(g0[slot], Mk_dt).reshape(-1, n3)[valid]   # M_K g_0
         r = np.sqrt(np.einsum("ij,ij->i", Delta, Delta))
         ok = can_jump & (Xs.min(axis=1) >= r) & (Xs.max(axis=1) <= 1.0 - r)
-        more = np.flatnonzero(can_jump & ~ok)
+        more = np.flatnonzero(can_jump & ~ok & (r > 0.0))
+        if more.size:  # test 1b, from the jump alone; then test 2 for what is left
+            seg = _segment_test(Xs[more], Delta[more], r[more], rho[row_group[more]])
+            ok[more[seg]] = True
+            more = more[~seg]
         if more.size:
             ok[per_channel(more, grad)] = True
         Xs[ok] -= Delta[ok]

@@ -100,7 +100,7 @@ def test_sun_patches_are_gendaymtx_5_phase_suns(radiance, three_days):
     d = np.stack([np.sin(np.radians(az)) * np.cos(np.radians(el)),
                   np.cos(np.radians(az)) * np.cos(np.radians(el)), np.sin(np.radians(el))], 1)
     k, _ = allp.nearest(d)
-    doy = 1   # I0 is not used by the beam (only Delta, which gendaymtx computes the same way)
+    # I0 is not used by the beam (only Delta, which gendaymtx computes the same way)
     n = 0
     for t in range(T):
         nz = np.flatnonzero(g[t] > 0)

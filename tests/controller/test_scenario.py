@@ -180,7 +180,7 @@ def test_run_time_errors_name_file_and_key(tmp_path, toy_dir):
 def test_plant_bundle_and_noise(tmp_path, toy_dir):
     b = make_toy_bundle(4, 3, n_times=24)
     b.C = 1.1 * b.C
-    plant = save_bundle(b, tmp_path / "plant")
+    save_bundle(b, tmp_path / "plant")
     p = write(tmp_path, f'bundle = "{toy_dir}"\nplant = "plant"\n[noise]\nstd = 0.01\nseed = 4\n')
     tr, s = run_scenario(load_scenario(p))
     tr2, _ = run_scenario(load_scenario(p))

@@ -149,3 +149,79 @@ def test_grouped_float32_and_bad_workers(toy_sunny):
     for bad in (0, -1, 1.5, "2", True):
         with pytest.raises(ValueError, match="workers"):
             run_batch(b.C, y_des, b.D, _grid(), workers=bad, **kw)
+
+
+def test_float32_test2_bound_covers_the_exact_bound(toy):
+    """Test 2's bound ``|V| (s |V^T g|)`` computed in float32 and raised by
+    ``_float32_margin`` is never below the float64 bound, even for gradients whose
+    eigen-components span eight decades (where float32 cancellation is worst); without the
+    margin it falls below on some channels (so the margin is needed), and with it the bound
+    stays within 1e-4 of the scale of ``|V| s |V|^T |g|`` (so it still lets steps jump)."""
+    N = toy.n_fixtures
+    H = 2.0 * toy.C.T @ toy.C + core.regulariser_matrix(
+        core.adjacency_array(toy.adjacency_index, N), N, (1.0, 0.01, 0.0))
+    eta = 1.0 / np.linalg.eigvalsh(H).max()
+    V, s = loop._jump_parts(H, eta, 30)[:2]
+    rng = np.random.default_rng(7)
+    c = rng.choice([-1.0, 1.0], (400, H.shape[0])) * 10.0 ** rng.uniform(-8, 0, (400, H.shape[0]))
+    g = np.vstack([c @ V.T, rng.normal(size=(100, H.shape[0]))])
+    absV = np.abs(V)
+    exact = (np.abs(g @ V) * s) @ absV.T
+    V32, s32 = V.astype(np.float32), s.astype(np.float32)
+    b32 = (np.abs(g.astype(np.float32) @ V32) * s32) @ np.abs(V32).T
+    wq = absV @ (s * absV.sum(axis=0))
+    safe = loop._safe_bound(b32, g, np.broadcast_to(wq, g.shape), loop._float32_margin(H.shape[0]))
+    assert np.all(safe >= exact)
+    assert np.any(b32 < exact)
+    scale = (np.abs(g) @ absV) * s @ absV.T
+    assert np.max((safe - exact) / scale) < 1e-4
+
+
+def test_test2_batched_and_per_group_agree(toy_sunny, monkeypatch):
+    """Test 2 over the whole slot table (one batched pair of products) and group by group
+    jump on exactly the same setting-steps, with the same results."""
+    b = toy_sunny
+    e, y_des = _args(b)
+    kw = dict(adjacency=b.adjacency_index, e=e, power_w=b.power_w, workers=1)
+    monkeypatch.setattr(loop, "_BATCHED_TEST2_SHARE", 0.0)
+    batched = run_batch(b.C, y_des, b.D, _grid(), **kw)
+    monkeypatch.setattr(loop, "_BATCHED_TEST2_SHARE", 2.0)
+    looped = run_batch(b.C, y_des, b.D, _grid(), **kw)
+    np.testing.assert_array_equal(batched.jumps, looped.jumps)
+    np.testing.assert_allclose(batched.u, looped.u, atol=1e-13)
+    assert 0 < batched.jumps.sum() < batched.jumps.size * b.n_times
+
+
+def test_segment_test_only_passes_clip_free_steps(toy):
+    """Test 1b (``_segment_test``) against the literal K iterations ``u <- u - eta (H u +
+    b)``: wherever it passes, no iterate leaves the box; it passes many steps the ball test
+    refuses (it is never weaker than the ball), and it refuses steps whose end point
+    ``u - delta`` is inside the box while an earlier iterate is not."""
+    N, K = toy.n_fixtures, 30
+    H = 2.0 * toy.C.T @ toy.C + core.regulariser_matrix(
+        core.adjacency_array(toy.adjacency_index, N), N, (0.3, 0.01, 0.0))
+    eta = 1.0 / np.linalg.eigvalsh(H).max()
+    V, s_mk, _, x = loop._jump_parts(H, eta, K)
+    rho = loop._segment_rho(x, K)
+    Mk = (V * s_mk) @ V.T
+    rng = np.random.default_rng(3)
+    n, trials = H.shape[0], 3000
+    U = rng.uniform(0.0, 1.0, (trials, n)) ** rng.choice([0.3, 1.0, 3.0], (trials, 1))
+    G = rng.normal(size=(trials, n)) * 10.0 ** rng.uniform(-3, 0, (trials, 1))
+    Delta = G @ Mk
+    r = np.linalg.norm(Delta, axis=1)
+    seg = loop._segment_test(U, Delta, r, np.full(trials, rho))
+    ball = (U.min(axis=1) >= r) & (U.max(axis=1) <= 1.0 - r)
+    lo, hi = U.copy(), U.copy()
+    u = U.copy()
+    b = G - U @ H          # H symmetric: g = H u + b for each row
+    for _ in range(K):
+        u = u - eta * (u @ H + b)
+        lo, hi = np.minimum(lo, u), np.maximum(hi, u)
+    inside = (lo.min(axis=1) >= 0.0) & (hi.max(axis=1) <= 1.0)
+    np.testing.assert_allclose(u, U - Delta, atol=1e-10)      # K iterations = the jump
+    assert np.all(inside[seg])                                 # sound
+    assert np.all(seg[ball])                                   # never weaker than the ball
+    assert seg.sum() > 1.4 * ball.sum() and seg.sum() > 0.4 * inside.sum()  # 343, 533 of 1120
+    end_inside = ((U - Delta).min(axis=1) >= 0.0) & ((U - Delta).max(axis=1) <= 1.0)
+    assert np.any(end_inside & ~inside & ~seg)                 # the end point alone is not enough

@@ -208,7 +208,7 @@ def test_a_users_own_blend_bakes(tmp_path):
 
     from lightloop.farm import render as R
 
-    sc = R.reset_scene()
+    R.reset_scene()
     col = R.collection("Walls")
     m = R.diffuse_material("grey", (0.5, 0.5, 0.5))
     W, L, H = 3.0, 2.0, 2.5

@@ -56,7 +56,7 @@ SENSORS = np.array([[1.0, 0.8], [2.0, 1.5], [3.0, 2.3]])
 
 def _room_blend(path, north):
     """The window room in Cycles: a grey floor, black walls and ceiling, an open hole."""
-    sc = R.reset_scene()
+    R.reset_scene()
     col = R.collection("Room")
     W_, D_, H = ROOM.width, ROOM.depth, ROOM.height
     x0, x1, z0, z1 = ROOM.window

@@ -187,7 +187,6 @@ def test_oidn_denoise_removes_noise_keeps_means_orientation_and_the_callers_scen
     # Monte-Carlo-like noise: gamma-distributed (positive, mean 1), shared by the channels
     a, b = (clean * rng.gamma(4.0, 0.25, size=clean.shape[:2] + (1,)).astype(np.float32) for _ in range(2))
     da = DN.oidn_denoise(a)
-    db = DN.oidn_denoise(b)
     assert da.shape == a.shape and da.dtype == np.float32
     assert DN.relative_rms_error(da, clean) < 0.3 * DN.relative_rms_error(a, clean)
     r = DN.region_bias(a, da, lab, a, b)

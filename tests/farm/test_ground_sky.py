@@ -244,7 +244,6 @@ def test_built_room_has_the_ground_outside_and_fixture_bakes_ignore_it(tmp_path)
     q = get_quality("draft").to_json()
     room = {"fixtures": [{"id": f["id"], "object": f["object"]} for f in desc["fixtures"]],
             "atlas_objects": desc["atlas_objects"], "sun": desc["sun"]}
-    task = {"quality": q, "threads": 1, "seed": 0}
     out = []
     for keep in (True, False):
         sc = worker._open({"blend": str(tmp_path / "room.blend")})
