@@ -680,7 +680,8 @@ def _workers(workers, work: float) -> int:
         except AttributeError:  # pragma: no cover - not Linux
             return max(1, os.cpu_count() or 1)
     if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 1:
-        raise ValueError(f"workers must be an integer >= 1 (or None for every CPU), got {workers!r}")
+        raise ValueError("workers must be an integer >= 1 (or None for every CPU), "
+                         f"got {workers!r}")
     return int(workers)
 
 
@@ -801,9 +802,10 @@ def _batch_grouped(C_hat, G0, y_des, D, Wt, etas, e, adj, K, X0, pwv, record, dt
     Per step (:func:`_grouped_chunk`): ``H u`` for every setting from one shared product
     (the gradient ``g_0``, and the previous step's J and kkt), the jumps ``M_K g_0`` of all
     groups as one batched product; a setting jumps when the ball of radius ``||M_K g_0||``
-    around its ``u`` lies in the box or, failing that, the per-channel bound (test 2 of
-    docs/controller.md, "Exact jump") holds; else it runs the K plain iterations (all such
-    settings together, :class:`_PlainColumns`). The figures::
+    around its ``u`` lies in the box or, failing that, the segment bound (test 1b,
+    :func:`_segment_test`) or the per-channel bound (test 2; docs/controller.md, "Exact
+    jump") holds; else it runs the K plain iterations (all such settings together,
+    :class:`_PlainColumns`). The figures::
 
         g = H u + lin_t + aE e,   J = u . (H u / 2 + lin_t + aE e) + ||d_t - y_des||^2
 
@@ -820,7 +822,7 @@ def _batch_grouped(C_hat, G0, y_des, D, Wt, etas, e, adj, K, X0, pwv, record, dt
     gid = np.array([keys.setdefault((float(w[0]), float(w[1]), float(h)), len(keys))
                     for w, h in zip(Wt, etas)], dtype=np.intp)
     order = np.argsort(gid, kind="stable")
-    per_group = 4 * n3 * n3 * 8                         # M_K (2 dtypes), V, |V|
+    per_group = 4 * n3 * n3 * 8      # M_K, a float32 M_K, V (float64 while set up), |V| (2)
     groups_per_chunk = max(1, _GROUP_OPS_BYTES // (per_group * workers))
     key_list = list(keys)
     Us = np.empty((S, T, n3), dtype=dt) if record else None
@@ -986,11 +988,11 @@ def _grouped_chunk(rows, chunk_groups, gid, key_list, Q2, lapd, Lin, c0, C_hat, 
     s32 = s_mk.astype(np.float32)
     absV = np.abs(V)
     wq = np.einsum("gij,gj->gi", absV, s_mk * absV.sum(axis=1))  # |V| s |V|^T 1
-    del absV
+    del absV, V                                 # only the float32 copies are read
     tol = _float32_margin(n3)
     pos = np.flatnonzero(valid)                 # slot-table position of each setting
     g32 = np.zeros((S + 1, n3), dtype=np.float32)
-    Mk_dt = Mk.astype(dt)
+    Mk_dt = Mk.astype(dt, copy=False)
     can_jump = jump_g[row_group]
     aE_e = aE[:, None] * e[None, :]
     pc = _PlainColumns(Q2, lapd, Wt[rows], eta_r, dt)
@@ -1024,16 +1026,16 @@ def _grouped_chunk(rows, chunk_groups, gid, key_list, Q2, lapd, Lin, c0, C_hat, 
             Ys[:, t] = Xs @ C_hat.T + D[t]
 
     def per_channel(idx, grad):
-        """Test 2 of the exact jump for the settings ``idx`` (the ball failed): no clip in
-        iteration 1 and ``|V| (s_mk |V^T g_0|) <= min(u, 1 - u)`` channel by channel, the
-        bound computed in float32 and raised by its worst-case rounding."""
+        """Test 2 of the exact jump for the settings ``idx`` (the ball and test 1b failed):
+        no clip in iteration 1 and ``|V| (s_mk |V^T g_0|) <= min(u, 1 - u)`` channel by
+        channel, the bound computed in float32 and raised by its worst-case rounding."""
         xi = Xs[idx]
         v = xi - eta_r[idx, None] * grad[idx]
         inside = (v.min(axis=1) >= 0.0) & (v.max(axis=1) <= 1.0)
         idx, xi = idx[inside], xi[inside]
         if not idx.size:
             return idx
-        np.copyto(g32[:S], grad[:S], casting="same_kind")
+        np.copyto(g32[:S], grad, casting="same_kind")
         rg = row_group[idx]
         if idx.size >= _BATCHED_TEST2_SHARE * S:   # one batched pair of products
             cb = np.matmul(g32[slot], V32)

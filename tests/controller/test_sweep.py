@@ -25,6 +25,13 @@ def _grid():
                      for c in (0.0, 0.05, 3.0, 10.0)])
 
 
+def _hessian(b, uniformity):
+    """The Hessian of the cost for (aUc, aUb): ``2 C^T C`` plus the regulariser."""
+    N = b.n_fixtures
+    return 2.0 * b.C.T @ b.C + core.regulariser_matrix(
+        core.adjacency_array(b.adjacency_index, N), N, (*uniformity, 0.0))
+
+
 def _assert_same(bt, s, tr):
     np.testing.assert_allclose(bt.u[s], tr.u, atol=1e-11)
     np.testing.assert_allclose(bt.y[s], tr.y, atol=1e-10)
@@ -157,9 +164,7 @@ def test_float32_test2_bound_covers_the_exact_bound(toy):
     eigen-components span eight decades (where float32 cancellation is worst); without the
     margin it falls below on some channels (so the margin is needed), and with it the bound
     stays within 1e-4 of the scale of ``|V| s |V|^T |g|`` (so it still lets steps jump)."""
-    N = toy.n_fixtures
-    H = 2.0 * toy.C.T @ toy.C + core.regulariser_matrix(
-        core.adjacency_array(toy.adjacency_index, N), N, (1.0, 0.01, 0.0))
+    H = _hessian(toy, (1.0, 0.01))
     eta = 1.0 / np.linalg.eigvalsh(H).max()
     V, s = loop._jump_parts(H, eta, 30)[:2]
     rng = np.random.default_rng(7)
@@ -197,9 +202,8 @@ def test_segment_test_only_passes_clip_free_steps(toy):
     b)``: wherever it passes, no iterate leaves the box; it passes many steps the ball test
     refuses (it is never weaker than the ball), and it refuses steps whose end point
     ``u - delta`` is inside the box while an earlier iterate is not."""
-    N, K = toy.n_fixtures, 30
-    H = 2.0 * toy.C.T @ toy.C + core.regulariser_matrix(
-        core.adjacency_array(toy.adjacency_index, N), N, (0.3, 0.01, 0.0))
+    K = 30
+    H = _hessian(toy, (0.3, 0.01))
     eta = 1.0 / np.linalg.eigvalsh(H).max()
     V, s_mk, _, x = loop._jump_parts(H, eta, K)
     rho = loop._segment_rho(x, K)
