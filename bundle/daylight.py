@@ -164,6 +164,7 @@ def validate_coefficients(man: dict[str, Any], arr: dict[str, np.ndarray], M: in
     caller knows the file names: a field of ``transport.npz`` starts with ``npz:``)."""
     present = [k for k in MANIFEST_KEYS if k in man] + [a for a in ARRAYS if a in arr]
     if not present:
+        validate_patch_bases(man, None, None, err)
         return
     if version < 2:
         raise err(present[0] if present[0] in MANIFEST_KEYS else f"npz:{present[0]}",
@@ -230,7 +231,40 @@ def validate_coefficients(man: dict[str, Any], arr: dict[str, np.ndarray], M: in
     if extra:
         raise err(f"npz:{extra[0]}", "present without its manifest entry (workplane: ... "
                   "\"direct_sun\": true); re-bake or remove the array")
+    validate_patch_bases(man, P, S, err)
+
+
+#: the keys of a lightmaps or view entry that list per-patch display bases
+PATCH_BASE_KEYS = ("sky_patches", "sun_patches")
+
+
+def patch_base_entries(man: dict[str, Any]) -> list[tuple[str, dict[str, Any]]]:
+    """``[(field, entry), ...]``: the manifest's ``lightmaps`` and each of its ``views`` that
+    list per-patch display bases (``sky_patches``/``sun_patches``; docs/bundle.md)."""
+    views = man.get("views")
+    cands = [("lightmaps", man.get("lightmaps"))]
+    if isinstance(views, dict):
+        cands += [(f"views.{k}", v) for k, v in views.items()]
+    return [(f, e) for f, e in cands if isinstance(e, dict) and any(k in e for k in PATCH_BASE_KEYS)]
+
+
+def validate_patch_bases(man: dict[str, Any], P: int | None, S: int | None,
+                         err: Callable[[str, str], Exception]) -> None:
+    """Per-patch display bases: both lists, one path per sky patch (``P``) and per sun patch
+    (``S``) of the bundle's coefficients; none without coefficients (``P`` None)."""
+    for fld, e in patch_base_entries(man):
+        if P is None:
+            raise err(f"{fld}.sky_patches", "per-patch bases without daylight coefficients; "
+                      "re-bake with [daylight] weather (or remove sky_patches/sun_patches)")
+        for key, n in (("sky_patches", P), ("sun_patches", S)):
+            v = e.get(key)
+            if not isinstance(v, list) or len(v) != n or not all(isinstance(x, str) and x for x in v):
+                raise err(f"{fld}.{key}", f"expected a list of {n} image paths (one per "
+                          f"{'sky' if key == 'sky_patches' else 'sun'} patch of the coefficients), "
+                          f"got {type(v).__name__}{f' of {len(v)}' if isinstance(v, list) else ''}; "
+                          "re-bake the bundle")
 
 
 __all__ = ["ARRAYS", "MANIFEST_KEYS", "UNITS", "reinhart_patch_count", "workplane_grid", "Workplane",
-           "DaylightCoefficients", "coefficients_from", "validate_coefficients"]
+           "DaylightCoefficients", "coefficients_from", "validate_coefficients", "PATCH_BASE_KEYS",
+           "patch_base_entries", "validate_patch_bases"]

@@ -137,6 +137,14 @@ class AnnualSky:
         out[np.flatnonzero(on), self.sun_index[on]] = self.sun_lux[on] / LM_PER_W
         return out
 
+    def hour_weights(self, t: int) -> tuple[np.ndarray, int, float]:
+        """Hour ``t``'s weights of the daylight bases, in Blender's units: each sky patch's
+        radiance ``sky[t] / 683`` (W/m^2/sr), the hour's sun patch (-1: none) and its normal
+        irradiance ``E_n / 683`` (W/m^2); :meth:`daylight` weights ``D_patch`` and ``D_sun``
+        with them, and ``pictures.bases.BasisStack.patch_daylight`` the patch images."""
+        k = int(self.sun_index[t])
+        return self.sky[t] / LM_PER_W, k, float(self.sun_lux[t] / LM_PER_W) if k >= 0 else 0.0
+
     def daylight(self, D_patch: np.ndarray, D_sun: np.ndarray | None = None,
                  rows: np.ndarray | None = None) -> np.ndarray:
         """``d_t = (sky[t] / 683) D_patch + (E_n[t] / 683) D_sun[sun_index[t]]`` for every

@@ -25,7 +25,7 @@ import numpy as np
 
 from ..bundle import (Bundle, DaylightCoefficients, Fixture, Sensor, UserError, normalise, save_bundle,
                       swap_in_dir)
-from ..bundle.daylight import Workplane
+from ..bundle.daylight import Workplane, reinhart_patch_count
 from ..bundle.format import SENSOR_MODELS
 from .denoise import METHOD as DENOISE_METHOD, denoise_kinds, denoised_rel
 from .photometry import BAKE_TO_LUX, RAW_TO_LUX
@@ -146,6 +146,7 @@ def assemble(spec: RoomSpec, room: dict[str, Any], tasks: list[dict[str, Any]], 
         if dn & {"fixture_view", "daylight_view"}:
             views[v["name"]]["denoised"] = _denoised_entry(views[v["name"]], "fixture_view" in dn,
                                                            "daylight_view" in dn)
+    _add_patch_bases(tasks, lightmaps, views, coeff)
     farm = {"bundle_key": bundle_key, "quality": q.name, "code_version": CODE_VERSION,
             "raw_unit": "W/m^2 (x683 = lux)", "raw_max_C": float(np.max(C)),
             "glazing_in_geometry": True, "daylight_times": day,
@@ -190,7 +191,8 @@ def assemble(spec: RoomSpec, room: dict[str, Any], tasks: list[dict[str, Any]], 
         for entry in [lightmaps, lightmaps.get("denoised")] + [x for v in views.values()
                                                                 for x in (v, v.get("denoised"))]:
             if entry:
-                for rel in list(entry.get("fixtures", {}).values()) + [t for t in entry.get("times", []) if t]:
+                for rel in (list(entry.get("fixtures", {}).values()) + [t for t in entry.get("times", []) if t]
+                            + list(entry.get("sky_patches", [])) + list(entry.get("sun_patches", []))):
                     _link(cache / rel, inner / rel)
         swap_in_dir(inner, out)
     finally:
@@ -239,6 +241,41 @@ def _coefficients_raw(spec: RoomSpec, tasks: list[dict[str, Any]], M: int, q: Qu
         out.update(D_patch_workplane=Dp[:, 3 * M:], D_sun_workplane=Ds[:, 3 * M:],
                    D_sun_workplane_direct=Dd, C_workplane=_load_npz(wt["outputs"][0])["C"])
     return out
+
+
+def _add_patch_bases(tasks: list[dict[str, Any]], lightmaps: dict[str, Any], views: dict[str, Any],
+                     coeff: dict[str, Any] | None) -> None:
+    """List the ``patch_bases`` tasks' images in the bundle: ``sky_patches`` (P paths, Reinhart
+    order) and ``sun_patches`` (S paths, in ``D_sun``'s order) in ``lightmaps`` and in each
+    view they cover (docs/bundle.md, "Patch bases"); nothing without such tasks."""
+    from .plan import patch_base_rel
+
+    bt = [t for t in tasks if t["kind"] == "patch_bases"]
+    if not bt:
+        return
+    if coeff is None:
+        raise AssembleError("patch-bases tasks without daylight coefficients; re-plan the bake")
+    P = reinhart_patch_count(coeff["sky_mf"])
+    sun_idx = [int(k) for k in coeff["sun_indices"]]
+    p0 = bt[0]["params"]
+    names = [v["name"] for v in p0["views"]]
+    done = {(t["params"]["kind"], int(it["index"])) for t in bt for it in t["params"]["items"]}
+    want = [("sky", k) for k in range(P)] + [("sun", k) for k in sun_idx]
+    missing = [w for w in want if w not in done]
+    if missing:
+        raise AssembleError(f"patch-bases tasks are missing {len(missing)} patches (first: "
+                            f"{missing[0][0]} {missing[0][1]}); delete the farm cache's coefficients/ "
+                            "folder and re-bake")
+
+    def listing(what: str, view: str | None = None) -> dict[str, Any]:
+        return {"sky_patches": [patch_base_rel("sky", what, k, view) for k in range(P)],
+                "sun_patches": [patch_base_rel("sun", what, k, view) for k in sun_idx]}
+
+    if p0["lightmap"]:
+        lightmaps.update(listing("lightmap"))
+    for name in names:
+        if name in views:
+            views[name].update(listing("view", name))
 
 
 def _denoised_entry(raw: dict[str, Any], fixtures: bool, times: bool) -> dict[str, Any]:

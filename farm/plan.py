@@ -19,6 +19,9 @@ sky_patches    up to 16 Reinhart sky patches, each of unit          coefficients
                radiance alone: one ortho render each (D_patch rows)
 sun_patches    up to 32 sun-patch directions, a 1 W/m^2 sun each:   coefficients/sun.mf6.<ccc>.npz
                one ortho render each (D_sun rows)
+patch_bases    up to 16 sky or sun patches, each alone: each named  views/<v>/sky_patch_<kkkk>.exr,
+               view rendered and/or the atlas baked (only with      lightmaps/sun_patch_<kkkk>.exr
+               ``[daylight] patch_bases``)                           (+ coefficients/bases.*.json)
 =============  ===================================================  ===============================
 
 The coefficient tasks exist only when the spec asks for daylight coefficients
@@ -210,6 +213,16 @@ def ortho_setup(room: dict[str, Any], q: Quality) -> tuple[dict[str, Any], float
     return frame, z_cam
 
 
+def view_params(room: dict[str, Any]) -> list[dict[str, Any]]:
+    """The room's named camera views as the view tasks take them."""
+    out = []
+    for v in room.get("views", []):
+        vp = {k: v[k] for k in ("name", "location", "look_at", "lens_mm", "resolution")}
+        vp["rotation_euler"] = v.get("rotation_euler")
+        out.append(vp)
+    return out
+
+
 def stage2(spec: RoomSpec, room: dict[str, Any], q: Quality, cache: Path) -> list[dict[str, Any]]:
     """Every basis task for a built/scanned room (``room`` = the parsed room.json)."""
     cache = Path(cache)
@@ -262,14 +275,11 @@ def stage2(spec: RoomSpec, room: dict[str, Any], q: Quality, cache: Path) -> lis
                            {"room": slim, "sensors": part, "angle_edges_deg": list(ANGLE_EDGES_DEG),
                             "chunk_start": c0}, q,
                            sensor_ids=[s["id"] for s in part], **common))
-    views = []
-    for v in room.get("views", []):
-        vp = {k: v[k] for k in ("name", "location", "look_at", "lens_mm", "resolution")}
-        vp["rotation_euler"] = v.get("rotation_euler")
-        views.append(vp)
-        vdir = cache / "views" / _safe(v["name"])
+    views = view_params(room)
+    for vp in views:
+        vdir = cache / "views" / _safe(vp["name"])
         vf = [str(vdir / f"fixture_{_safe(f['id'])}.exr") for f in fixtures]
-        tasks.append(_task(f"view.{v['name']}.fixtures", "view_fixtures",
+        tasks.append(_task(f"view.{vp['name']}.fixtures", "view_fixtures",
                            {"G": G, "E": E_all, "view": vp, "q": _q(q, *_VIEW), **_dn(q, "fixture_view")},
                            [str(vdir / "fixtures.json")] + vf + _with_denoised(q, "fixture_view", vf), cache,
                            {"room": slim, "view": vp}, q, **common))
@@ -301,6 +311,8 @@ def stage2(spec: RoomSpec, room: dict[str, Any], q: Quality, cache: Path) -> lis
 #: patches per sky-patch / sun-patch task (one orthographic render each)
 SKY_PATCH_CHUNK = 16
 SUN_PATCH_CHUNK = 32
+#: patches per patch-bases task (a render per view and/or a bake each)
+PATCH_BASES_CHUNK = 16
 
 
 def coefficient_weather(spec: RoomSpec):
@@ -384,9 +396,7 @@ def coefficient_tasks(spec: RoomSpec, room: dict[str, Any], q: Quality, cache: P
                            {"room": slim, "sensors": sensor_p, "frame": frame, "z_cam": z_cam,
                             "patches": pts, "north_deg": north}, q, **common))
     suns = cp["suns"]
-    dirs = suns.directions(north)              # room frame
-    el = np.degrees(np.arcsin(np.clip(dirs[:, 2], -1, 1)))
-    az = np.degrees(np.arctan2(dirs[:, 0], dirs[:, 1])) % 360.0
+    az, el = sun_patch_angles(suns, north)
     for c0 in range(0, suns.count, SUN_PATCH_CHUNK):
         part = [{"index": int(suns.indices[i]), "room_azimuth_deg": float(az[i]),
                  "elevation_deg": float(el[i])} for i in range(c0, min(suns.count, c0 + SUN_PATCH_CHUNK))]
@@ -397,6 +407,67 @@ def coefficient_tasks(spec: RoomSpec, room: dict[str, Any], q: Quality, cache: P
                            [str(cache / "coefficients" / f"{tid}.npz")], cache,
                            {"room": slim, "sensors": sensor_p, "frame": frame, "z_cam": z_cam,
                             "suns": part, **direct}, q, **common))
+    tasks += patch_bases_tasks(spec, room, q, cache, cp, G=G, slim=slim, common=common)
+    return tasks
+
+
+def sun_patch_angles(suns, north_deg: float) -> tuple[np.ndarray, np.ndarray]:
+    """(room azimuth, elevation) in degrees of each sun-patch centre, in the room frame."""
+    dirs = suns.directions(north_deg)
+    el = np.degrees(np.arcsin(np.clip(dirs[:, 2], -1, 1)))
+    az = np.degrees(np.arctan2(dirs[:, 0], dirs[:, 1])) % 360.0
+    return az, el
+
+
+def patch_base_rel(kind: str, what: str, index: int, view: str | None = None) -> str:
+    """Bundle-relative path of one patch basis: ``kind`` "sky" or "sun", ``what`` "lightmap"
+    or "view" (then ``view`` names it), ``index`` the patch's Reinhart index at its MF."""
+    name = f"{kind}_patch_{index:04d}.exr"
+    return f"lightmaps/{name}" if what == "lightmap" else f"views/{_safe(view or '')}/{name}"
+
+
+def patch_bases_tasks(spec: RoomSpec, room: dict[str, Any], q: Quality, cache: Path, cp: dict[str, Any],
+                      *, G, slim, common) -> list[dict[str, Any]]:
+    """``patch_bases`` tasks (``[daylight] patch_bases``; docs/farm.md, "Patch bases"): per
+    sky patch (unit radiance alone) and per sun patch (a 1 W/m^2 sun alone) the display
+    bases the spec names, each named view rendered and/or the atlas baked, in chunks of
+    :data:`PATCH_BASES_CHUNK`; none when the spec does not ask. Separate from the sensor-row
+    tasks, so asking for pictures later re-bakes no coefficient."""
+    from ..climate.patches import reinhart
+    from .roomspec import PATCH_BASES
+    from .skypatch import patch_bounds
+
+    want = getattr(spec.daylight, "patch_bases", None)
+    if want is None:
+        return []
+    sets = PATCH_BASES[want]
+    views = view_params(room) if "views" in sets else []
+    lightmap = "lightmaps" in sets
+    if "views" in sets and not views:
+        raise ValueError(f"{spec.source}: [daylight] patch_bases = {want!r} renders the named "
+                         "camera views per patch, and the room has none; add a [[views]] table "
+                         "or use patch_bases = \"lightmaps\"")
+    north = cp["north_deg"]
+    key_q = _q(q, *_BAKE, *_VIEW) if lightmap else _q(q, *_VIEW)
+    sky = [{"index": k, "bounds": patch_bounds(cp["sky_mf"], k)} for k in range(reinhart(cp["sky_mf"]).count)]
+    az, el = sun_patch_angles(cp["suns"], north)
+    sun = [{"index": int(k), "room_azimuth_deg": float(a), "elevation_deg": float(e)}
+           for k, a, e in zip(cp["suns"].indices, az, el)]
+    tasks = []
+    for kind, mf, mine in (("sky", cp["sky_mf"], sky), ("sun", cp["sun_mf"], sun)):
+        for c0 in range(0, len(mine), PATCH_BASES_CHUNK):
+            part = mine[c0:c0 + PATCH_BASES_CHUNK]
+            tid = f"bases.{kind}.mf{mf}.{c0 // PATCH_BASES_CHUNK:03d}"
+            outs = [str(cache / "coefficients" / f"{tid}.json")]
+            outs += [str(cache / patch_base_rel(kind, "view", it["index"], v["name"]))
+                     for it in part for v in views]
+            outs += [str(cache / patch_base_rel(kind, "lightmap", it["index"])) for it in part if lightmap]
+            tasks.append(_task(tid, "patch_bases",
+                               {"G": G, "kind": kind, "items": part, "views": views, "lightmap": lightmap,
+                                "north": north, "ground": has_ground(spec), "q": key_q},
+                               outs, cache,
+                               {"room": slim, "kind": kind, "items": part, "views": views,
+                                "lightmap": lightmap, "north_deg": north}, q, **common))
     return tasks
 
 
@@ -428,6 +499,11 @@ def estimate_seconds(task: dict[str, Any]) -> float:
         return 1.0 + q["angles_chunk"] * q["fisheye_samples"] * (q["fisheye_px"] / 32.0) ** 2 * 0.005
     if k == "daylight":
         return 3.0 + q["bake_samples"] * (px / 128.0) ** 2 * 0.05
+    if k == "patch_bases":  # per patch: its views and/or its bake
+        p = task["params"]
+        view = len(p["views"]) * (0.5 + q["view_samples"] * q["view_scale"] ** 2 * 0.05)
+        bake = q["bake_samples"] * (px / 128.0) ** 2 * 0.03 if p["lightmap"] else 0.0
+        return 3.0 + len(p["items"]) * (view + bake)
     return 1.0 + q["view_samples"] * q["view_scale"] ** 2 * 0.05
 
 

@@ -33,7 +33,7 @@ from typing import Any
 
 from ..bundle import UserError
 from ..bundle.format import HasIds
-from ..bundle.schema import (Anything, Boolean, Constraint, Field, Id, Integer, Limit, Number,
+from ..bundle.schema import (Anything, Boolean, Constraint, Field, Id, Integer, Limit, Number, OneOf,
                              Object, Reader, Schema, Text, Vector, check_pairs, did_you_mean,
                              is_number, unique_ids)
 
@@ -220,6 +220,14 @@ class Daylight:
     # file (EPW or TMY3, relative to the spec) or "default" (pvlib's TMY3); None: none.
     # Left out of the spec's JSON when None, so existing hashes stay as they were
     weather: str | None = field(default=None, metadata={"omit_if_none": True})
+    # with coefficients, also bake display bases per sky and sun patch, so that the room can
+    # be pictured at any hour of the weather year (docs/farm.md, "Patch bases"): "views"
+    # (each named camera view), "lightmaps" (the atlas), "all" (both); None: none
+    patch_bases: str | None = field(default=None, metadata={"omit_if_none": True})
+
+
+#: the values of ``[daylight] patch_bases`` and which basis sets each bakes
+PATCH_BASES = {"views": ("views",), "lightmaps": ("lightmaps",), "all": ("views", "lightmaps")}
 
 
 MAX_WORKPLANE_POINTS = 2000
@@ -477,7 +485,9 @@ DAYLIGHT_SCHEMA = Schema(
     Field("ground_reflectance", Number(0, 0.99), 0.2),
     # a weather file (EPW or TMY3, relative to the spec) or "default" (pvlib's TMY3): bake
     # daylight coefficients (bundle version 2, docs/climate.md)
-    Field("weather", Text(), None))
+    Field("weather", Text(), None),
+    # per-patch display bases (needs weather): docs/farm.md, "Patch bases"
+    Field("patch_bases", OneOf(*PATCH_BASES, fix=" (or leave it out: no per-patch pictures)"), None))
 VIEW_SCHEMA = Schema(
     Field("name", Text(check_fn=_view_name_check)),
     Field("resolution", Resolution(), (960, 540), limit="view_pixels"),
@@ -632,6 +642,10 @@ def parse_room(data: dict[str, Any], source: str = "<memory>") -> RoomSpec:
         if (daylight.count - 1) * daylight.step_minutes > 100 * 366 * 1440:
             raise r.err("daylight.count", f"{daylight.count} times {daylight.step_minutes:g} "
                         "minutes apart span more than a century; shorten the schedule")
+        if daylight.patch_bases is not None and daylight.weather is None:
+            raise r.err("daylight.patch_bases", "per-patch bases are baked with the daylight "
+                        "coefficients; give [daylight] weather = \"default\" (or a weather "
+                        "file), or leave patch_bases out")
 
     views = [View(**r.read(vt, f"views[{i}]", VIEW_SCHEMA))
              for i, vt in enumerate(r.tables(data, "", "views"))]

@@ -521,6 +521,64 @@ def task_sun_patches(task: dict[str, Any]) -> dict[str, Any]:
     return {"suns": len(p["suns"]), "max": float(rows.max())}
 
 
+def task_patch_bases(task: dict[str, Any]) -> dict[str, Any]:
+    """Display bases of sky or sun patches (``[daylight] patch_bases``; docs/farm.md, "Patch
+    bases"): for each patch of the chunk, that patch alone lights the room, as in
+    :func:`task_sky_patches` (unit radiance) or :func:`task_sun_patches` (a 1 W/m^2 sun),
+    each named view is rendered and/or the atlas baked. Raw only (their weighted sum is the
+    picture of an hour, and a denoised image is not linear). Every render has its own seed,
+    so the noise of a sum over patches adds in quadrature. Outputs: a small index file,
+    then the views (patch by patch, views in order), then the lightmaps (patch by patch):
+    all views are rendered before the bake proxy replaces the room's objects."""
+    from . import render as R
+    from .photometry import RAW_TO_LUX
+    from .skypatch import set_world_patch
+
+    p, q = task["params"], task["quality"]
+    room, kind, items = p["room"], p["kind"], p["items"]
+    scene = _patch_scene(task)
+    sun_ob = None
+    if kind == "sun":
+        sun_ob = scene.objects.get(room.get("sun") or "")
+        if sun_ob is None:
+            raise RuntimeError("sun-patch task but the room has no 'lightloop_sun' lamp")
+        sun_ob.hide_render = False
+    base = int(scene.cycles.seed)
+    outs = iter(task["outputs"][1:])
+    unit = ("per unit sky-patch radiance (1 W/m^2/sr)" if kind == "sky"
+            else "per unit normal sun irradiance (1 W/m^2)")
+
+    def light(it: dict[str, Any], salt: int) -> dict[str, Any]:
+        """Patch ``it`` the only light, a seed of its own; its EXR metadata."""
+        if kind == "sky":
+            set_world_patch(scene, it["bounds"], north_deg=p["north_deg"])
+        else:
+            R.set_sun(sun_ob, room_azimuth_deg=it["room_azimuth_deg"],
+                      elevation_deg=it["elevation_deg"], strength=1.0)
+        R.reseed(scene, base, 0 if kind == "sky" else 1, int(it["index"]), salt)
+        return {"patch_kind": kind, "patch_index": int(it["index"]), "basis_unit": unit}
+
+    if p["views"]:
+        _configure(scene, task, samples=q["view_samples"], threshold=q["view_adaptive_threshold"])
+    for it in items if p["views"] else ():
+        extra = light(it, 0)
+        for v in p["views"]:
+            _view_setup(scene, v, q)
+            write_exr(next(outs), R.render_passes(scene)["Combined"], _meta(task, {
+                "view": v["name"], "value": "radiance W/m^2/sr", "radiance_to_nits": RAW_TO_LUX, **extra}))
+    if p["lightmap"]:
+        _configure(scene, task, samples=q["bake_samples"], threshold=q["bake_adaptive_threshold"])
+        proxy = R.join_copies(scene, _atlas_objects(scene, room))
+        for it in items:
+            extra = light(it, 1)
+            img = R.bake_diffuse(scene, [proxy], q["lightmap_px"], margin=q["margin_px"])
+            write_exr(next(outs), img, {**_lightmap_meta(task, q, extra), "denoised": False})
+    atomic_write_text(task["outputs"][0], json.dumps({
+        "kind": kind, "patches": [int(it["index"]) for it in items],
+        "views": [v["name"] for v in p["views"]], "lightmap": bool(p["lightmap"])}) + "\n")
+    return {"patches": len(items), "views": len(p["views"]), "lightmap": bool(p["lightmap"])}
+
+
 def task_selftest(task: dict[str, Any]) -> dict[str, Any]:
     """A bpy-free task for runner tests: sleeps, optionally fails, writes a tiny file."""
     p = task.get("params", {})
@@ -541,6 +599,7 @@ KINDS: dict[str, Callable[[dict[str, Any]], dict[str, Any]]] = {
     "build": task_build, "scan": task_scan, "lightmap": task_lightmap, "sensor_c": task_sensor_c,
     "angles": task_angles, "view_fixtures": task_view_fixtures, "daylight": task_daylight,
     "sky_patches": task_sky_patches, "sun_patches": task_sun_patches,
+    "patch_bases": task_patch_bases,
     "selftest": task_selftest,
 }
 

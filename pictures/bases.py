@@ -63,7 +63,10 @@ class BasisStack:
     denoised: bool = False        # shown from the farm's denoised display copies (not linear)
     stride: int = 1               # decimation applied on load (1 = the baked resolution)
     source: str = ""              # bundle directory
+    sky_paths: list[str] = field(default_factory=list)  # per sky patch of unit radiance, or none
+    sun_paths: list[str] = field(default_factory=list)  # per sun patch of 1 W/m^2, or none
     _day: "OrderedDict[int, np.ndarray]" = field(default_factory=OrderedDict, repr=False)
+    _sky: np.ndarray | None = field(default=None, repr=False)  # (3, P, H W) once loaded
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -102,6 +105,54 @@ class BasisStack:
         while len(self._day) > DAYLIGHT_CACHE:
             self._day.popitem(last=False)
         return planes
+
+
+    @property
+    def has_patches(self) -> bool:
+        """Per-patch daylight bases (``[daylight] patch_bases``): any hour of a weather year."""
+        return bool(self.sky_paths)
+
+    def _read_planes(self, path: str) -> np.ndarray:
+        img = read_exr(path, self.stride)[0] if Path(path).is_file() else None
+        if img is None:
+            raise PictureError(f"{self.source}/manifest.json: {self.kind} '{self.name}': patch basis "
+                               f"{path} is missing; re-bake the bundle (the farm resumes)")
+        H, W = self.shape
+        if img.shape[:2] != (H, W):
+            raise PictureError(f"{path}: {img.shape[1]} x {img.shape[0]} pixels, the fixture bases "
+                               f"are {W} x {H}; re-bake the bundle")
+        return np.ascontiguousarray(np.moveaxis(img, -1, 0), dtype=np.float32)
+
+    def patch_daylight(self, sky_radiance, sun_index: int = -1, sun_irradiance: float = 0.0,
+                       max_bytes: int = MAX_STACK_BYTES) -> np.ndarray:
+        """The daylight of one hour as planes (3, H, W), a weighted sum of the patch bases
+        (docs/pictures.md, "Any hour"): ``sum_p L_p S_p + E_n S_sun[k]`` with ``L_p`` each
+        sky patch's radiance (W/m^2/sr: cd/m^2 / 683), ``k`` the hour's sun patch (-1: none)
+        and ``E_n`` its normal irradiance (W/m^2: lux / 683), as the coefficients weight
+        ``D_patch`` and ``D_sun``. The sky stack is loaded once when it fits in
+        ``max_bytes``, else streamed patch by patch."""
+        if not self.has_patches:
+            raise PictureError(f"{self.source}/manifest.json: {self.kind} '{self.name}' has no "
+                               "per-patch bases; bake with [daylight] patch_bases (docs/farm.md)")
+        w = np.asarray(sky_radiance, dtype=np.float32).reshape(-1)
+        if w.size != len(self.sky_paths):
+            raise ValueError(f"{w.size} sky-patch radiances, the basis has {len(self.sky_paths)} patches")
+        H, W = self.shape
+        out = np.zeros((3, H * W), dtype=np.float32)
+        if self._sky is None and 3 * len(self.sky_paths) * H * W * 4 <= max_bytes:
+            self._sky = np.stack([self._read_planes(p).reshape(3, H * W) for p in self.sky_paths], axis=1)
+        if self._sky is not None:
+            for k in range(3):
+                np.dot(w, self._sky[k], out=out[k])
+        else:
+            for p, wp in zip(self.sky_paths, w):
+                if wp:
+                    out += wp * self._read_planes(p).reshape(3, H * W)
+        if sun_index >= 0 and sun_irradiance:
+            if sun_index >= len(self.sun_paths):
+                raise ValueError(f"sun patch {sun_index}, the basis has {len(self.sun_paths)}")
+            out += np.float32(sun_irradiance) * self._read_planes(self.sun_paths[sun_index]).reshape(3, H * W)
+        return out.reshape(3, H, W)
 
 
 _CACHE: dict[tuple[str, str, str, bool], BasisStack] = {}
@@ -177,7 +228,9 @@ def load_basis(bundle: Bundle, kind: str | None = None, name: str | None = None,
         planes[:, n] = np.moveaxis(img, -1, 0)
     times = [str(root / t) if t else "" for t in time_rel]
     b = BasisStack(kind=kind, name=name, planes=planes, time_paths=times, to_photometric=to_phot,
-                   unit=unit, denoised=used, stride=stride, source=str(root))
+                   unit=unit, denoised=used, stride=stride, source=str(root),
+                   sky_paths=[str(root / t) for t in spec.get("sky_patches") or []],
+                   sun_paths=[str(root / t) for t in spec.get("sun_patches") or []])
     _CACHE[key] = b
     return b
 
@@ -190,8 +243,9 @@ def _u_channels(u, n: int) -> np.ndarray:
     return un
 
 
-def compose_planes(basis: BasisStack, u, t: int | None = None) -> np.ndarray:
-    """I(u, t) as planes (3, H, W) float32 (linear, HDR): one GEMV per channel."""
+def compose_planes(basis: BasisStack, u, t: int | None = None, *, daylight=None) -> np.ndarray:
+    """I(u, t) as planes (3, H, W) float32 (linear, HDR): one GEMV per channel. ``daylight``
+    (planes, e.g. :meth:`BasisStack.patch_daylight` of a weather hour) replaces step ``t``'s."""
     N = basis.n_fixtures
     uk = np.ascontiguousarray(_u_channels(u, N).reshape(N, 3).T)  # (3, N): BLAS wants rows
     H, W = basis.shape
@@ -200,15 +254,16 @@ def compose_planes(basis: BasisStack, u, t: int | None = None) -> np.ndarray:
     for k in range(3):
         np.dot(uk[k], flat[k], out=out[k])
     img = out.reshape(3, H, W)
-    day = basis.daylight(t)
+    day = basis.daylight(t) if daylight is None else daylight
     if day is not None:
         img += day
     return img
 
 
-def compose(basis: BasisStack, u, t: int | None = None) -> np.ndarray:
-    """I(u, t) = sum_n sum_k u[3n+k] B_n[..., k] + S_t as an (H, W, 3) image (linear, HDR)."""
-    return np.ascontiguousarray(np.moveaxis(compose_planes(basis, u, t), 0, -1))
+def compose(basis: BasisStack, u, t: int | None = None, *, daylight=None) -> np.ndarray:
+    """I(u, t) = sum_n sum_k u[3n+k] B_n[..., k] + S_t as an (H, W, 3) image (linear, HDR);
+    ``daylight`` planes in place of ``S_t`` (:func:`compose_planes`)."""
+    return np.ascontiguousarray(np.moveaxis(compose_planes(basis, u, t, daylight=daylight), 0, -1))
 
 
 def compose_many(basis: BasisStack, U, ts=None, chunk: int = 16):
