@@ -5,7 +5,8 @@ Layout (docs/addon.md):
 * bpy-free logic, tested with plain pytest: ``logic`` (settings -> controller run ->
   per-frame values, fixture matching), ``presets`` (the rows of ``scenario.paper``, the
   paper's experiments), ``node_plans`` (node-tree plans for the superposition preview), ``plotting``, ``sun``, ``bakejob``
-  (the background farm process), ``report``, ``build_extension`` (the extension zip);
+  (the background farm process), ``report``, ``weatherday`` (a day of the weather year as
+  the schedule), ``build_extension`` (the extension zip);
 * thin bpy layers: ``props`` (``scene.lightloop``), ``runtime`` (run + apply to the scene),
   ``scene`` (keyframes, materials, sun/sky), ``preview`` (the superposition material),
   ``operators``, ``panel``, ``handlers``.

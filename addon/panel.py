@@ -90,6 +90,11 @@ class VIEW3D_PT_lightloop_controller(_Base, bpy.types.Panel):
         row.prop(p, "daylight")
         row.prop(p, "iterations")
         row = layout.row(align=True)
+        row.prop(p, "daylight_source", text="")
+        if p.daylight_source == "WEATHER_DAY":
+            row.prop(p, "weather_date")
+            layout.prop(p, "weather_file")
+        row = layout.row(align=True)
         row.prop(p, "step_start")
         row.prop(p, "step_end")
         row = layout.row(align=True)

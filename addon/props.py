@@ -166,6 +166,18 @@ class LightloopSettings(bpy.types.PropertyGroup):
     initial_u: _rgb("Initial state", paper.DARK_ROOM, "LED command of every fixture at the first step")
     daylight: BoolProperty(name="Daylight", default=True, update=_changed,
                            description="Include the daylight disturbance d_t of the bundle")
+    daylight_source: EnumProperty(
+        name="Daylight from", default="SCHEDULE", update=_rerun,
+        items=[("SCHEDULE", "Baked schedule", "The bundle's baked daylight times"),
+               ("WEATHER_DAY", "Weather day", "A day of the weather year from the bundle's daylight "
+                "coefficients (bundle version 2); pictures from its per-patch bases")],
+        description="Where the steps' daylight comes from (docs/addon.md, \"A day of the weather year\")")
+    weather_date: StringProperty(name="Date", default="03-21", update=_rerun,
+                                 description="The weather day: MM-DD (or YYYY-MM-DD; a weather file is a "
+                                             "typical year); its 24 hours are the steps")
+    weather_file: StringProperty(name="Weather", subtype="FILE_PATH", default="", update=_rerun,
+                                 description="EPW or TMY3 file; empty = pvlib's bundled Greensboro TMY3 "
+                                             "(the farm's default)")
     iterations: IntProperty(name="Iterations per step", default=paper.ITERATIONS, min=1, soft_max=200, max=10000,
                             update=_changed, description="Controller iterations between time steps")
     step_start: IntProperty(name="From step", default=0, min=0, update=_changed,

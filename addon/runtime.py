@@ -21,11 +21,13 @@ from .logic import AddonError
 PLOT_IMAGE = "Lightloop plot"
 
 _bundles: dict[str, tuple[tuple, object]] = {}
+_days: dict[tuple, object] = {}     # the weather-day copy of a bundle (addon/weatherday.py)
 _results: dict[str, logic.RunResult] = {}
 
 
 def clear_caches() -> None:
     _bundles.clear()
+    _days.clear()
     _results.clear()
 
 
@@ -64,13 +66,40 @@ def get_bundle(scene):
             stamp.append(None)
     hit = _bundles.get(key)
     if hit is not None and hit[0] == tuple(stamp):
-        return hit[1]
+        b = hit[1]
+    else:
+        try:
+            b = load_bundle(p)
+        except BundleError as e:
+            raise AddonError(f"cannot load the bundle: {e}") from None
+        _bundles[key] = (tuple(stamp), b)
+    return _with_daylight_source(scene, b, key, tuple(stamp))
+
+
+def _with_daylight_source(scene, b, key: str, stamp: tuple):
+    """``b``, or its copy on a day of the weather year (``addon/weatherday.py``) when the
+    panel's *Daylight from* says so (made once per bundle, date and weather file)."""
+    p = scene.lightloop
+    if getattr(p, "daylight_source", "SCHEDULE") != "WEATHER_DAY":
+        return b
+    from ..bundle import BundleError
+    from ..climate.weather import WeatherError
+    from ..scenario.annual import AnnualError
+    from .weatherday import WeatherDayError, weather_day_bundle
+
+    wf = p.weather_file.strip()
+    wpath = str(Path(bpy.path.abspath(wf)).expanduser()) if wf else None
+    dkey = (key, stamp, p.weather_date.strip(), wpath)
+    hit = _days.get(dkey)
+    if hit is not None:
+        return hit
     try:
-        b = load_bundle(p)
-    except BundleError as e:
-        raise AddonError(f"cannot load the bundle: {e}") from None
-    _bundles[key] = (tuple(stamp), b)
-    return b
+        d = weather_day_bundle(b, p.weather_date.strip(), wpath)
+    except (WeatherDayError, WeatherError, AnnualError, BundleError, OSError) as e:
+        raise AddonError(f"weather day: {e}") from None
+    _days.clear()          # one weather day at a time
+    _days[dkey] = d
+    return d
 
 
 def settings_of(scene) -> logic.RunSettings:

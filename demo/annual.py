@@ -21,10 +21,11 @@ import time
 from pathlib import Path
 from typing import Any, Callable
 
-from ..bundle import Bundle, atomic_write_bytes
+from ..bundle import Bundle, BundleError, atomic_write_bytes
 from ..climate.weather import read_weather
 from ..controller.core import Weights
 from ..scenario.annual import AnnualSettings, run_annual, toy_annual_bundle, write_annual
+from .annual_hours import hour_pictures, load_hours, patch_bases_note
 
 ROOM_NAME = "conference-60"                 # the demo's room for the year (its coefficients)
 ROOM = (4, 3)                               # the analytic stand-in's fixtures, nx x ny
@@ -65,7 +66,19 @@ def run_annual_demo(out_dir: Path, *, bundle: Bundle | None = None,
         b = toy_annual_bundle(*ROOM, weather=w)
     res = run_annual(b, weather=w, settings=AnnualSettings(sweep=sweep), weights=WEIGHTS,
                      progress=progress)
-    res.summary["demo"] = {"seconds": round(time.perf_counter() - t0, 1), "room_note": room_note(b)}
+    hours = {"note": patch_bases_note(b)}
+    if not hours["note"]:                     # the room at chosen hours (per-patch bases)
+        t1 = time.perf_counter()
+        try:
+            recs = hour_pictures(res, b, Path(out_dir) / "hours")
+        except (BundleError, OSError) as e:   # a listed basis missing: the numbers still stand
+            hours = {"note": f"the pictures failed: {e}"}
+            progress(f"  annual: no pictures of hours ({e})")
+        else:
+            hours = {"pictures": [r["key"] for r in recs], "seconds": round(time.perf_counter() - t1, 1)}
+            progress(f"  annual: pictures of {len(recs)} hours ({hours['seconds']} s)")
+    res.summary["demo"] = {"seconds": round(time.perf_counter() - t0, 1), "room_note": room_note(b),
+                           "hours": hours}
     write_annual(res, out_dir)
     s = res.summary
     return (f"law {s['strategies']['law']['energy_kwh']:.0f} kWh/yr, "
@@ -143,11 +156,37 @@ def section_html(out_dir: Path, report_dir: Path, *, heading: bool = True) -> tu
                f"mean DA<sub>300</sub> {_f(wp.get('DA_300_mean'), 0, True)}; UDI "
                + ", ".join(f"{k} {_f(v, 0, True)}" for k, v in (wp.get("UDI_mean") or {}).items())
                + ".</p>") if wp else ""
+    pics = _hours_html(s, Path(out_dir), Path(report_dir))
     figure = (f"law {_f(st['law']['energy_kwh'], 0)} kWh/yr = {_f(sav.get('law_vs_fixed'), 0, True)} "
               f"saved vs fixed, {_f(sav.get('law_vs_harvesting'), 0, True)} vs dimmer; "
               f"sDA {_f(wp.get('sDA_300_50'), 0, True)}, ASE {_f(wp.get('ASE_1000_250h'), 0, True)}"
               if "law" in st else "")
-    return "\n".join([head, note, table, savings, metrics] + imgs), "done", figure
+    return "\n".join([head, note, table, savings, metrics] + imgs + [pics]), "done", figure
+
+
+def _hours_html(s: dict[str, Any], out_dir: Path, report_dir: Path) -> str:
+    """The room at the chosen hours (copied next to the report), or why there are none."""
+    h = (s.get("demo") or {}).get("hours") or {}
+    recs = load_hours(out_dir / "hours") if h.get("pictures") else None
+    if not recs:
+        why = h.get("note") or "not pictured in this run"
+        return f"<h3>The room at four hours of the year</h3><p class='note'>No pictures: {html.escape(why)}.</p>"
+    figs = []
+    for r in recs:
+        for kind in ("view", "plan"):
+            if r.get(kind):
+                src = out_dir / "hours" / r[kind]
+                if src.is_file():
+                    atomic_write_bytes(report_dir / f"annual_{r[kind]}", src.read_bytes())
+                    figs.append(f"<figure><img src='annual_{r[kind]}' alt='{html.escape(r['key'])} "
+                                f"{kind}'><figcaption>{html.escape(r['what'])}: "
+                                f"{html.escape(r['caption'])}</figcaption></figure>")
+    return ("<h3>The room at four hours of the year</h3><p class='note'>Each picture is the "
+            "weighted sum of the bundle's per-patch bases with that hour's sky-patch luminances "
+            "and sun (the weights the controller's daylight uses), plus the fixtures at the law's "
+            "commands for that hour; camera view in Hable's filmic curve at the setpoint room's "
+            "exposure, floor plan in lux (docs/pictures.md, \"Any hour of a year\").</p>"
+            + "".join(figs))
 
 
 __all__ = ["ROOM", "WEIGHTS", "TITLE", "run_annual_demo", "load_annual", "section_html"]

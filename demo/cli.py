@@ -121,3 +121,44 @@ def add_commands(subparsers) -> None:
     simulate = subparsers.choices.get("simulate")  # registered by scenario/cli.py, before us
     if simulate is not None:
         add_report_option(simulate)
+    annual = subparsers.choices.get("annual")
+    if annual is not None:
+        add_pictures_option(annual)
+
+
+def add_pictures_option(annual: argparse.ArgumentParser) -> None:
+    """``annual --pictures``: the room at chosen hours of the year (``demo/annual_hours.py``)
+    in OUT/hours/, from the bundle's per-patch bases; pictures live above the scenario floor,
+    so this hooks into the ``annual`` command that scenario/cli.py registered."""
+    inner = annual.get_default("func")
+    annual.add_argument("--pictures", action="store_true",
+                        help="also picture the room at chosen hours (OUT/hours/: view and floor "
+                             "plan; needs a bundle baked with [daylight] patch_bases)")
+
+    def run(args: argparse.Namespace) -> int:
+        if args.pictures:
+            args.check_annual_bundle, args.after_annual = _hour_pictures(bool(getattr(args, "quiet", False)))
+        return inner(args)
+
+    annual.set_defaults(func=run)
+
+
+def _hour_pictures(quiet: bool):
+    """(check, after) for ``annual --pictures``: refuse a room without per-patch bases before
+    the year runs; then write the pictures."""
+    from .annual_hours import hour_pictures, patch_bases_note
+
+    held = {}
+
+    def check(bundle) -> None:
+        why = patch_bases_note(bundle)
+        if why:
+            raise DemoError(f"--pictures: {why}")
+        held["bundle"] = bundle
+
+    def after(res, out) -> None:
+        recs = hour_pictures(res, held["bundle"], Path(out) / "hours")
+        if not quiet:
+            print(f"  pictures of {len(recs)} hours in {Path(out) / 'hours'}: "
+                  + ", ".join(f"{r['key']} {r['time'][:13]}" for r in recs))
+    return check, after

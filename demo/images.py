@@ -136,10 +136,12 @@ def plan_faces(bundle: Bundle) -> tuple[RoomPlan | None, str]:
     return RoomPlan(faces, (0.0, float(W), 0.0, float(L)), windows, spacing, src), ""
 
 
-def floor_plan(bundle: Bundle, basis: Basis, plan: RoomPlan, u, t: int | None) -> PlanGrid:
-    """Illuminance (lux) on the room's top surfaces for ``u`` at step ``t``, from the raw
+def floor_plan(bundle: Bundle, basis: Basis, plan: RoomPlan, u, t: int | None, *,
+               daylight=None) -> PlanGrid:
+    """Illuminance (lux) on the room's top surfaces for ``u`` at step ``t`` (or with the
+    ``daylight`` planes of a weather hour, ``BasisStack.patch_daylight``), from the raw
     atlas ``basis`` (``load_basis(bundle, "lightmap", denoised=False)``)."""
-    lux = bases.photometric(basis, compose(basis, u, t))
+    lux = bases.photometric(basis, compose(basis, u, t, daylight=daylight))
     if basis.stride != 1:
         raise ValueError("a decimated atlas cannot be mapped onto the plan; load it whole")
     return plan_from_atlas(lux, plan.faces, plan.spacing, plan.bounds,

@@ -186,9 +186,6 @@ def load_basis(bundle: Bundle, kind: str | None = None, name: str | None = None,
     if not choices:
         return None
     kind, name = choices[0]
-    key = (str(Path(bundle.path).resolve()), kind, name, bool(denoised))
-    if key in _CACHE:
-        return _CACHE[key]
     root = Path(bundle.path)
     where = f"{root}/manifest.json"
     spec = bundle.extra["views"][name] if kind == "view" else bundle.extra["lightmaps"]
@@ -196,6 +193,11 @@ def load_basis(bundle: Bundle, kind: str | None = None, name: str | None = None,
         raise PictureError(f"{where}: {kind} '{name}' has no 'fixtures' map of basis images; "
                            "re-bake the bundle")
     fx_paths, time_rel, used = display_set(spec, denoised)
+    # the daylight images are part of the key: a bundle's copy with another schedule (the
+    # add-on's weather day, addon/weatherday.py) shares the fixture files, not the times
+    key = (str(root.resolve()), kind, name, bool(denoised), hash(tuple(time_rel)))
+    if key in _CACHE:
+        return _CACHE[key]
     missing = [f for f in bundle.fixture_ids if f not in fx_paths]
     if missing:
         raise PictureError(f"{where}: {kind} '{name}' has no basis image for fixtures "

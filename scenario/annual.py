@@ -302,6 +302,35 @@ class AnnualResult:
     sensor_ids: list[str] = field(default_factory=list)
 
 
+def site_weather(bundle: Bundle, weather: Weather) -> Weather:
+    """``weather`` at the bundle's own site when it has one (the sun patches are its)."""
+    site = bundle.site or {}
+    if "latitude" in site and "longitude" in site:
+        return weather.with_site(site["latitude"], site["longitude"], site.get("altitude_m"))
+    return weather
+
+
+def bundle_sky(bundle: Bundle, weather: Weather, settings: AnnualSettings | None = None) -> AnnualSky:
+    """The hourly skies of ``weather`` on ``bundle``'s daylight coefficients: its patches and
+    sun patches, the sun at the bundle's own site (the weather's elsewhere), the settings'
+    ground reflectance and sky sampling. ``D_patch`` / ``D_sun`` are indexed by compass-frame
+    patches (the farm and the analytic room turn them into the room by ``site.north_deg``
+    when they bake), so the sky needs no turning."""
+    st = settings or AnnualSettings()
+    dc = bundle.daylight
+    if dc is None:
+        raise AnnualError(f"bundle {bundle.path or bundle.room!r} has no daylight coefficients "
+                          "(D_patch, D_sun: bundle version 2); bake the room with "
+                          "[daylight] weather = \"...\"")
+    suns = SunPatches(mf=dc.sun_mf, indices=dc.sun_indices)
+    sky = annual_sky(site_weather(bundle, weather), mf=dc.sky_mf, suns=suns, ground_reflectance=st.ground_reflectance,
+                     sampling=st.sky_sampling)
+    if sky.patches.count != dc.n_patches:
+        raise AnnualError(f"the bundle's D_patch has {dc.n_patches} rows, Reinhart MF:{dc.sky_mf} "
+                          f"{sky.patches.count}")
+    return sky
+
+
 def run_annual(bundle: Bundle, *, weather: Weather | None = None,
                settings: AnnualSettings | None = None, weights=Weights(1.0, 0.01, 0.0),
                setpoint_u=(0.48, 0.50, 0.52), initial_u=(0.1, 0.1, 0.1), iterations: int = 30,
@@ -316,18 +345,7 @@ def run_annual(bundle: Bundle, *, weather: Weather | None = None,
                           "[daylight] weather = \"...\" or use bundle = \"window-toy\"")
     t0 = time.perf_counter()
     weather = weather or read_weather(st.weather, year=st.year)
-    site = bundle.site or {}
-    w_site = weather
-    if "latitude" in site and "longitude" in site:
-        w_site = weather.with_site(site["latitude"], site["longitude"], site.get("altitude_m"))
-    suns = SunPatches(mf=dc.sun_mf, indices=dc.sun_indices)
-    sky = annual_sky(w_site, mf=dc.sky_mf, suns=suns, ground_reflectance=st.ground_reflectance,
-                     sampling=st.sky_sampling)
-    if sky.patches.count != dc.n_patches:
-        raise AnnualError(f"the bundle's D_patch has {dc.n_patches} rows, Reinhart MF:{dc.sky_mf} "
-                          f"{sky.patches.count}")
-    # D_patch / D_sun are indexed by compass-frame patches (the farm and the analytic room
-    # turn them into the room by site.north_deg when they bake), so the sky needs no turning
+    sky = bundle_sky(bundle, weather, st)
     t_sky = time.perf_counter() - t0
     D = sky.daylight(dc.D_patch, dc.D_sun)                   # (T, 3M)
     occ = occupied_hours(weather, st.days, st.hours)
@@ -431,7 +449,7 @@ def run_annual(bundle: Bundle, *, weather: Weather | None = None,
         say(f"  sweep: {len(sweep['weights'])} settings over the year ({timing['sweep_s']:.1f} s)")
     summary = {
         "room": bundle.room, "bundle": str(bundle.path) if bundle.path else None,
-        "weather": weather.identity(), "site_used": w_site.site.to_json(),
+        "weather": weather.identity(), "site_used": site_weather(bundle, weather).site.to_json(),
         "schedule": {"days": [DAY_NAMES[d] for d in st.days], "hours": list(st.hours),
                      "occupied_hours": int(occ.sum()), "time": "local standard time"},
         "controller": {"weights": dict(zip(Weights._fields, map(float, weights))),
@@ -566,10 +584,11 @@ def write_annual(res: AnnualResult, out_dir, *, plots: bool = True) -> Path:
 
 
 def run_annual_scenario(path, *, weather: str | None = None, bundle: str | None = None,
-                        sweep: bool | None = None, progress=None) -> AnnualResult:
+                        sweep: bool | None = None, progress=None, check=None) -> AnnualResult:
     """``lightloop annual``: a scenario file's room, weights and setpoint over its
     ``[annual]`` year. ``weather`` and ``bundle`` (paths relative to the working directory)
-    override the scenario's; ``sweep`` its ``annual.sweep``."""
+    override the scenario's; ``sweep`` its ``annual.sweep``; ``check(bundle)`` may refuse the
+    room before the year runs (raise)."""
     scn = load_scenario(path)
     st = scn.annual or AnnualSettings()
     if sweep is not None:
@@ -582,6 +601,8 @@ def run_annual_scenario(path, *, weather: str | None = None, bundle: str | None 
                           f"--weather: {e}") from None
     value = bundle if bundle is not None else scn.bundle
     b = open_annual_bundle(value, (lambda v: Path(v)) if bundle is not None else scn.resolve, w)
+    if check is not None:
+        check(b)
     usp = setpoint_of(scn, b)
     notes = []
     if scn.schedule:
@@ -614,4 +635,4 @@ def open_annual_bundle(value: str, resolve, weather: Weather | None = None) -> B
 __all__ = ["STRATEGIES", "AnnualSettings", "AnnualError", "ANNUAL_KEYS", "parse_annual_table",
            "occupied_hours", "workplane_grid", "toy_annual_bundle", "window_toy_name",
            "AnnualResult", "run_annual", "default_sweep_grid", "daylight_share", "write_annual",
-           "open_annual_bundle", "run_annual_scenario", "monthly_csv", "hourly_npz"]
+           "open_annual_bundle", "run_annual_scenario", "monthly_csv", "hourly_npz", "bundle_sky"]

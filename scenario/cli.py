@@ -167,9 +167,13 @@ def _annual(args: argparse.Namespace) -> int:
     # lightloop did not write (bundle/outputs.py)
     claim = claim_folder(args.out, command="annual", marker="hourly.npz", force=args.force)
     res = run_annual_scenario(args.scenario, weather=args.weather, bundle=args.bundle,
-                              sweep=False if args.no_sweep else None, progress=say)
+                              sweep=False if args.no_sweep else None, progress=say,
+                              check=getattr(args, "check_annual_bundle", None))
     with claim:
         out = write_annual(res, args.out, plots=not args.no_plots)
+        after = getattr(args, "after_annual", None)   # set by options other floors add
+        if after is not None:
+            after(res, out)
     if not args.quiet:
         s = res.summary
         lines = [f"{res.room}: {s['schedule']['occupied_hours']} occupied hours of "

@@ -236,3 +236,15 @@ def test_false_colour_button_fills_the_image_and_the_viewport_material(tmp_path)
     assert r["floor_material"] == "Lightloop false colour"
     assert r["texture"] == ["Lightloop false colour atlas"] and r["uv_map"] == ["lightloop_atlas"]
     assert r["off"] == ["FINISHED"] and r["restored"] and r["left"] == []
+
+
+def test_a_weather_day_runs_and_previews_its_patch_sums(tmp_path):
+    """Daylight from a day of the weather year (addon/weatherday.py) in a real session."""
+    r, log = run_script("sc_weatherday.py", tmp_path)
+    assert r["simulate"] == ["FINISHED"] and r["error"] == "", r["error"]
+    assert r["n_rows"] == 24 and r["info"].startswith("24 steps")
+    assert r["preview"] == ["FINISHED"]
+    assert r["day_scale"] > 0.1 and r["day_err"] < 1e-5 * r["day_scale"]   # float32 image
+    assert r["daylight_weight"] == 1.0 and r["night_max"] == 0.0
+    assert r["bad_date"] == ["CANCELLED"] and "weather date '21-06'" in r["bad_date_error"]
+    assert "Traceback" not in log
