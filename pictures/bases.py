@@ -27,6 +27,7 @@ eye may use the farm's denoised display copies (``denoised=True``), which are no
 
 from __future__ import annotations
 
+import json
 from collections import OrderedDict
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -155,7 +156,7 @@ class BasisStack:
         return out.reshape(3, H, W)
 
 
-_CACHE: dict[tuple[str, str, str, bool], BasisStack] = {}
+_CACHE: dict[tuple, BasisStack] = {}
 
 
 def clear_cache() -> None:
@@ -193,9 +194,16 @@ def load_basis(bundle: Bundle, kind: str | None = None, name: str | None = None,
         raise PictureError(f"{where}: {kind} '{name}' has no 'fixtures' map of basis images; "
                            "re-bake the bundle")
     fx_paths, time_rel, used = display_set(spec, denoised)
-    # the daylight images are part of the key: a bundle's copy with another schedule (the
-    # add-on's weather day, addon/weatherday.py) shares the fixture files, not the times
-    key = (str(root.resolve()), kind, name, bool(denoised), hash(tuple(time_rel)))
+    # the entry itself is part of the key (a bundle's copy with another schedule, the
+    # add-on's weather day, shares the fixture files, not the times), and so is the
+    # manifest's time stamp (a re-bake in the same process, e.g. the demo's, which had shown
+    # the previous bundle's pictures, lists new images under the same folder)
+    try:
+        stamp = (root / "manifest.json").stat().st_mtime_ns
+    except OSError:
+        stamp = None
+    key = (str(root.resolve()), kind, name, bool(denoised), stamp,
+           hash(json.dumps(spec, sort_keys=True, default=str)), hash(tuple(time_rel)))
     if key in _CACHE:
         return _CACHE[key]
     missing = [f for f in bundle.fixture_ids if f not in fx_paths]

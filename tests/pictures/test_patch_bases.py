@@ -184,3 +184,22 @@ def test_the_assembler_lists_the_patches_in_coefficient_order_or_refuses(tiny):
     short = [t for t in tasks if t["id"] != "bases.sun.mf6.003"]
     with pytest.raises(AS.AssembleError, match="missing 16 patches"):
         AS._add_patch_bases(short, {}, {"overview": {}}, coeff)
+
+
+def test_a_rebaked_bundle_is_not_served_from_the_cache(tmp_path):
+    """A process that showed a bundle's pictures (the demo's report) and then re-bakes it
+    with patch bases (same folder, same fixture files) sees the new lists."""
+    import os
+
+    b, _, _ = _patch_bundle(tmp_path, np.random.default_rng(3))
+    mf = Path(b.path) / "manifest.json"
+    full = mf.read_text()
+    man = json.loads(full)
+    for k in ("sky_patches", "sun_patches"):
+        man["views"]["v"].pop(k)
+    mf.write_text(json.dumps(man))
+    assert not bases.load_basis(load_bundle(b.path), "view", "v").has_patches
+    mf.write_text(full)
+    st = mf.stat()
+    os.utime(mf, ns=(st.st_atime_ns, st.st_mtime_ns + 10 ** 9))
+    assert bases.load_basis(load_bundle(b.path), "view", "v").has_patches
