@@ -182,12 +182,27 @@ def bake_fraction(room: str, quality: str) -> int:
         per[kind] = dt / len(x["params"][key])
         print(f"  one {kind}-patch task: {len(x['params'][key])} patches in {dt:.1f} s "
               f"({per[kind]:.2f} s per patch, scene load included)")
-    other = [x for x in tasks if x["kind"] not in ("sky_patches", "sun_patches")]
+    other = [x for x in tasks if x["kind"] not in ("sky_patches", "sun_patches", "patch_bases")]
     total = per["sky"] * n_sky + per["sun"] * n_sun
     print(f"  coefficients: {n_sky} sky patches ({len(sky)} tasks) + {n_sun} sun patches "
           f"({len(sun)} tasks): ~{total / 60:.1f} min of task-seconds, ~{total / 120:.1f} min wall "
           f"at 2 workers (extrapolated from the 2 tasks above; target < 30 min); the room's other "
           f"{len(other)} tasks are the ordinary bake (docs/farm.md)")
+    bases = [x for x in tasks if x["kind"] == "patch_bases"]
+    if bases:                      # [daylight] patch_bases: the pictures per patch
+        cost = 0.0
+        for kind, n in (("sky", n_sky), ("sun", n_sun)):
+            x = next(b for b in bases if b["params"]["kind"] == kind)
+            t = time.perf_counter()
+            run_task(x)
+            dt = time.perf_counter() - t
+            each = dt / len(x["params"]["items"])
+            cost += each * n
+            print(f"  one {kind} patch-bases task ({len(x['params']['views'])} view(s)"
+                  f"{', the atlas' if x['params']['lightmap'] else ''}): {each:.2f} s per patch")
+        print(f"  patch bases: ~{cost / 60:.1f} min of task-seconds for {n_sky + n_sun} patches "
+              f"({len(bases)} tasks), {cost / max(total, 1e-9):.2f}x the coefficients' (docs/farm.md, "
+              "\"Patch bases\")")
     return 0
 
 

@@ -302,6 +302,15 @@ class AnnualResult:
     sensor_ids: list[str] = field(default_factory=list)
 
 
+def require_coefficients(bundle: Bundle, hint: str = ""):
+    """The bundle's daylight coefficients, or an AnnualError saying how to get them."""
+    if bundle.daylight is None:
+        raise AnnualError(f"bundle {bundle.path or bundle.room!r} has no daylight coefficients "
+                          "(D_patch, D_sun: bundle version 2); bake the room with "
+                          f"[daylight] weather = \"...\"{hint}")
+    return bundle.daylight
+
+
 def site_weather(bundle: Bundle, weather: Weather) -> Weather:
     """``weather`` at the bundle's own site when it has one (the sun patches are its)."""
     site = bundle.site or {}
@@ -317,14 +326,10 @@ def bundle_sky(bundle: Bundle, weather: Weather, settings: AnnualSettings | None
     patches (the farm and the analytic room turn them into the room by ``site.north_deg``
     when they bake), so the sky needs no turning."""
     st = settings or AnnualSettings()
-    dc = bundle.daylight
-    if dc is None:
-        raise AnnualError(f"bundle {bundle.path or bundle.room!r} has no daylight coefficients "
-                          "(D_patch, D_sun: bundle version 2); bake the room with "
-                          "[daylight] weather = \"...\"")
+    dc = require_coefficients(bundle)
     suns = SunPatches(mf=dc.sun_mf, indices=dc.sun_indices)
-    sky = annual_sky(site_weather(bundle, weather), mf=dc.sky_mf, suns=suns, ground_reflectance=st.ground_reflectance,
-                     sampling=st.sky_sampling)
+    sky = annual_sky(site_weather(bundle, weather), mf=dc.sky_mf, suns=suns,
+                     ground_reflectance=st.ground_reflectance, sampling=st.sky_sampling)
     if sky.patches.count != dc.n_patches:
         raise AnnualError(f"the bundle's D_patch has {dc.n_patches} rows, Reinhart MF:{dc.sky_mf} "
                           f"{sky.patches.count}")
@@ -338,11 +343,7 @@ def run_annual(bundle: Bundle, *, weather: Weather | None = None,
     """Run the year (module docstring). ``bundle`` must be version 2 with coefficients."""
     say = progress or (lambda s: None)
     st = settings or AnnualSettings()
-    dc = bundle.daylight
-    if dc is None:
-        raise AnnualError(f"bundle {bundle.path or bundle.room!r} has no daylight coefficients "
-                          "(D_patch, D_sun: bundle version 2); bake the room with "
-                          "[daylight] weather = \"...\" or use bundle = \"window-toy\"")
+    dc = require_coefficients(bundle, " or use bundle = \"window-toy\"")
     t0 = time.perf_counter()
     weather = weather or read_weather(st.weather, year=st.year)
     sky = bundle_sky(bundle, weather, st)
