@@ -7,7 +7,8 @@ A version-2 bundle's daylight is coefficients: any hour of a weather file is ``d
 date into a copy whose schedule is that date's 24 weather hours: ``D`` from the
 coefficients, the sun of each hour (position and beam strength) in ``extra["sun"]``, and,
 for the atlas and each view that have patch bases, one daylight image per hour written once
-into a cache folder outside the bundle. Everything downstream in the add-on (Simulate, the
+into a cache folder outside the bundle (and one from the farm's denoised patch copies, for
+the preview's *Denoised* display, where the bake made them). Everything downstream in the add-on (Simulate, the
 keys per frame, the Lightmap Preview, False Colour, the sun lamp) then works on that day as
 on a baked schedule: the panel's *Daylight* switch picks it (docs/addon.md, "A day of the
 weather year").
@@ -86,10 +87,21 @@ def weather_day_bundle(bundle, date: str, weather_path: str | None = None,
     for kind, name, entry in entries:
         if not isinstance(entry, dict):
             continue
-        entry.pop("denoised", None)                         # the hour images are raw sums
-        basis = bases.load_basis(bundle, kind, name if kind == "view" else None, denoised=False) \
-            if entry.get("sky_patches") else None
-        entry["times"] = _hour_images(basis, sky, rows, D, folder / f"{kind}_{name}") if basis else [""] * len(rows)
+        vname = name if kind == "view" else None
+        dn = entry.get("denoised") if isinstance(entry.get("denoised"), dict) else None
+        if not entry.get("sky_patches"):
+            entry["times"] = [""] * len(rows)
+            if dn is not None:
+                dn.pop("times", None)
+            continue
+        raw = bases.load_basis(bundle, kind, vname, denoised=False)
+        entry["times"] = _hour_images(raw, sky, rows, D, folder / f"{kind}_{name}")
+        if dn is not None:             # display copies: the sum of the denoised patch images
+            shown = bases.load_basis(bundle, kind, vname, denoised=True)
+            if dn.get("sky_patches") and shown.sky_paths != raw.sky_paths:
+                dn["times"] = _hour_images(shown, sky, rows, D, folder / f"{kind}_{name}_denoised")
+            else:
+                dn.pop("times", None)
     return replace(bundle, times=times, D=D, D_cos=None, D_by_angle=None, extra=extra)
 
 

@@ -15,8 +15,9 @@ so a picture and the sensors' readings of the same hour come from one light.
   December when daylight reads highest at the sensors (the sun patch's reach, glare), and the
   brightest occupied hour without sun (overcast);
 * :func:`hour_pictures` -- for each, the camera view (Hable filmic at the setpoint room's
-  exposure, so brighter is brighter across hours) and the isolux plan of the floor from the
-  atlas, written with ``hours.json`` (what each picture shows) into a folder.
+  exposure, so brighter is brighter across hours; from the farm's denoised display copies
+  where it made them, the raw radiance beside it in the ``.npz``) and the isolux plan of the
+  floor from the raw atlas, written with ``hours.json`` (what each picture shows).
 
 ``lightloop annual --pictures`` and the demo's annual section call it.
 """
@@ -80,15 +81,16 @@ def hour_pictures(res, bundle: Bundle, out_dir: str | Path, hours=None) -> list[
         raise ValueError("no pictures of annual hours: the run has no 'law' strategy")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    view = bases.load_basis(bundle, "view", denoised=False)
+    view = bases.load_basis(bundle, "view", denoised=False)           # the numbers (npz)
     view = view if view is not None and view.has_patches else None
+    shown = bases.load_basis(bundle, "view", denoised=True) if view is not None else None  # the PNG
     atlas = bases.load_basis(bundle, "lightmap", denoised=False)
     plan = images.plan_faces(bundle)[0] if atlas is not None and atlas.has_patches else None
     atlas = atlas if plan is not None and atlas.stride == 1 else None
     rows = np.flatnonzero(res.occupied)
     law = res.traces["law"]
     ref = res.traces["fixed"].u[0] if "fixed" in res.traces else law.u.mean(axis=0)
-    expo = tonemap.exposure_for(bases.compose(view, ref)) if view is not None else None
+    expo = tonemap.exposure_for(bases.compose(shown, ref)) if view is not None else None
     sky = res.sky
     records = []
     for key, what, t in (pick_hours(res) if hours is None else hours):
@@ -108,10 +110,13 @@ def hour_pictures(res, bundle: Bundle, out_dir: str | Path, hours=None) -> list[
                                "view": None, "plan": None}
         if view is not None:
             img = bases.compose(view, u, daylight=view.patch_daylight(*w))
+            eye = img if shown is view else bases.compose(shown, u, daylight=shown.patch_daylight(*w))
             name = f"hour_{key}.png"
-            canvas.write_picture(out / name, canvas.png_bytes(tonemap.filmic8(img, expo), f"{key}: {when}"),
+            short = (f"{key}: {sky.times[t][:16].replace('T', ' ')}, law {res.power['law'][t]:.0f} W"
+                     + (" (denoised display)" if shown.denoised else ""))
+            canvas.write_picture(out / name, canvas.png_bytes(tonemap.filmic8(eye, expo), short),
                                  {"radiance": img.astype(np.float32), "unit": "W/m^2/sr (x683 = cd/m^2)",
-                                  "exposure": expo})
+                                  "exposure": expo, "note": "raw bases (the PNG may show denoised copies)"})
             rec["view"] = name
         if atlas is not None:
             g = images.floor_plan(bundle, atlas, plan, u, None, daylight=atlas.patch_daylight(*w))

@@ -146,7 +146,7 @@ def assemble(spec: RoomSpec, room: dict[str, Any], tasks: list[dict[str, Any]], 
         if dn & {"fixture_view", "daylight_view"}:
             views[v["name"]]["denoised"] = _denoised_entry(views[v["name"]], "fixture_view" in dn,
                                                            "daylight_view" in dn)
-    _add_patch_bases(tasks, lightmaps, views, coeff)
+    _add_patch_bases(tasks, lightmaps, views, coeff, dn)
     farm = {"bundle_key": bundle_key, "quality": q.name, "code_version": CODE_VERSION,
             "raw_unit": "W/m^2 (x683 = lux)", "raw_max_C": float(np.max(C)),
             "glazing_in_geometry": True, "daylight_times": day,
@@ -244,7 +244,7 @@ def _coefficients_raw(spec: RoomSpec, tasks: list[dict[str, Any]], M: int, q: Qu
 
 
 def _add_patch_bases(tasks: list[dict[str, Any]], lightmaps: dict[str, Any], views: dict[str, Any],
-                     coeff: dict[str, Any] | None) -> None:
+                     coeff: dict[str, Any] | None, denoised: frozenset[str] = frozenset()) -> None:
     """List the ``patch_bases`` tasks' images in the bundle: ``sky_patches`` (P paths, Reinhart
     order) and ``sun_patches`` (S paths, in ``D_sun``'s order) in ``lightmaps`` and in each
     view they cover (docs/bundle.md, "Patch bases"); nothing without such tasks."""
@@ -271,11 +271,17 @@ def _add_patch_bases(tasks: list[dict[str, Any]], lightmaps: dict[str, Any], vie
         return {"sky_patches": [patch_base_rel("sky", what, k, view) for k in range(P)],
                 "sun_patches": [patch_base_rel("sun", what, k, view) for k in sun_idx]}
 
+    def add(entry: dict[str, Any], lists: dict[str, Any], kind: str) -> None:
+        entry.update(lists)
+        if kind in denoised:           # the display copies beside the raw ones
+            entry.setdefault("denoised", {"method": DENOISE_METHOD}).update(
+                {k: [denoised_rel(r) for r in v] for k, v in lists.items()})
+
     if p0["lightmap"]:
-        lightmaps.update(listing("lightmap"))
+        add(lightmaps, listing("lightmap"), "daylight_lightmap")
     for name in names:
         if name in views:
-            views[name].update(listing("view", name))
+            add(views[name], listing("view", name), "daylight_view")
 
 
 def _denoised_entry(raw: dict[str, Any], fixtures: bool, times: bool) -> dict[str, Any]:

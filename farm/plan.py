@@ -21,7 +21,8 @@ sun_patches    up to 32 sun-patch directions, a 1 W/m^2 sun each:   coefficients
                one ortho render each (D_sun rows)
 patch_bases    up to 16 sky or sun patches, each alone: each named  views/<v>/sky_patch_<kkkk>.exr,
                view rendered and/or the atlas baked (only with      lightmaps/sun_patch_<kkkk>.exr
-               ``[daylight] patch_bases``)                           (+ coefficients/bases.*.json)
+               ``[daylight] patch_bases``; denoised copies as for   (+ coefficients/bases.*.json)
+               the daylight bases)
 =============  ===================================================  ===============================
 
 The coefficient tasks exist only when the spec asks for daylight coefficients
@@ -458,13 +459,14 @@ def patch_bases_tasks(spec: RoomSpec, room: dict[str, Any], q: Quality, cache: P
         for c0 in range(0, len(mine), PATCH_BASES_CHUNK):
             part = mine[c0:c0 + PATCH_BASES_CHUNK]
             tid = f"bases.{kind}.mf{mf}.{c0 // PATCH_BASES_CHUNK:03d}"
-            outs = [str(cache / "coefficients" / f"{tid}.json")]
-            outs += [str(cache / patch_base_rel(kind, "view", it["index"], v["name"]))
-                     for it in part for v in views]
-            outs += [str(cache / patch_base_rel(kind, "lightmap", it["index"])) for it in part if lightmap]
+            vo = [str(cache / patch_base_rel(kind, "view", it["index"], v["name"])) for it in part for v in views]
+            lo = [str(cache / patch_base_rel(kind, "lightmap", it["index"])) for it in part if lightmap]
+            outs = ([str(cache / "coefficients" / f"{tid}.json")] + vo + lo
+                    + _with_denoised(q, "daylight_view", vo) + _with_denoised(q, "daylight_lightmap", lo))
+            dn = _dn(q, *(["daylight_view"] if views else []), *(["daylight_lightmap"] if lightmap else []))
             tasks.append(_task(tid, "patch_bases",
                                {"G": G, "kind": kind, "items": part, "views": views, "lightmap": lightmap,
-                                "north": north, "ground": has_ground(spec), "q": key_q},
+                                "north": north, "ground": has_ground(spec), "q": key_q, **dn},
                                outs, cache,
                                {"room": slim, "kind": kind, "items": part, "views": views,
                                 "lightmap": lightmap, "north_deg": north}, q, **common))

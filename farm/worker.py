@@ -525,11 +525,13 @@ def task_patch_bases(task: dict[str, Any]) -> dict[str, Any]:
     """Display bases of sky or sun patches (``[daylight] patch_bases``; docs/farm.md, "Patch
     bases"): for each patch of the chunk, that patch alone lights the room, as in
     :func:`task_sky_patches` (unit radiance) or :func:`task_sun_patches` (a 1 W/m^2 sun),
-    each named view is rendered and/or the atlas baked. Raw only (their weighted sum is the
-    picture of an hour, and a denoised image is not linear). Every render has its own seed,
-    so the noise of a sum over patches adds in quadrature. Outputs: a small index file,
-    then the views (patch by patch, views in order), then the lightmaps (patch by patch):
-    all views are rendered before the bake proxy replaces the room's objects."""
+    each named view is rendered and/or the atlas baked, with denoised display copies where
+    the quality denoises daylight bases (a weighted sum of the raw images is the hour's
+    picture for numbers, of the denoised ones its picture for the eye, as for the fixtures).
+    Every render has its own seed, so the noise of a sum over patches adds in quadrature.
+    Outputs: a small index file, then the views (patch by patch, views in order), then the
+    lightmaps (patch by patch), then their denoised copies: all views are rendered before
+    the bake proxy replaces the room's objects."""
     from . import render as R
     from .photometry import RAW_TO_LUX
     from .skypatch import set_world_patch
@@ -564,15 +566,16 @@ def task_patch_bases(task: dict[str, Any]) -> dict[str, Any]:
         extra = light(it, 0)
         for v in p["views"]:
             _view_setup(scene, v, q)
-            write_exr(next(outs), R.render_passes(scene)["Combined"], _meta(task, {
-                "view": v["name"], "value": "radiance W/m^2/sr", "radiance_to_nits": RAW_TO_LUX, **extra}))
+            _write_view(q, "daylight_view", next(outs), _render_display(scene, q, "daylight_view"),
+                        "Combined", _meta(task, {"view": v["name"], "value": "radiance W/m^2/sr",
+                                                 "radiance_to_nits": RAW_TO_LUX, **extra}))
     if p["lightmap"]:
         _configure(scene, task, samples=q["bake_samples"], threshold=q["bake_adaptive_threshold"])
         proxy = R.join_copies(scene, _atlas_objects(scene, room))
         for it in items:
             extra = light(it, 1)
             img = R.bake_diffuse(scene, [proxy], q["lightmap_px"], margin=q["margin_px"])
-            write_exr(next(outs), img, {**_lightmap_meta(task, q, extra), "denoised": False})
+            _write_lightmap(task, q, "daylight_lightmap", next(outs), img, proxy, extra)
     atomic_write_text(task["outputs"][0], json.dumps({
         "kind": kind, "patches": [int(it["index"]) for it in items],
         "views": [v["name"] for v in p["views"]], "lightmap": bool(p["lightmap"])}) + "\n")

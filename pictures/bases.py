@@ -239,10 +239,19 @@ def load_basis(bundle: Bundle, kind: str | None = None, name: str | None = None,
     times = [str(root / t) if t else "" for t in time_rel]
     b = BasisStack(kind=kind, name=name, planes=planes, time_paths=times, to_photometric=to_phot,
                    unit=unit, denoised=used, stride=stride, source=str(root),
-                   sky_paths=[str(root / t) for t in spec.get("sky_patches") or []],
-                   sun_paths=[str(root / t) for t in spec.get("sun_patches") or []])
+                   sky_paths=[str(root / t) for t in _patch_list(spec, "sky_patches", denoised)],
+                   sun_paths=[str(root / t) for t in _patch_list(spec, "sun_patches", denoised)])
     _CACHE[key] = b
     return b
+
+
+def _patch_list(spec: dict, key: str, denoised: bool) -> list[str]:
+    """An entry's per-patch image list: its denoised display copies when asked and listed
+    (one per patch), else the raw bases."""
+    raw = list(spec.get(key) or [])
+    dn = spec.get("denoised") if denoised else None
+    alt = dn.get(key) if isinstance(dn, dict) else None
+    return list(alt) if isinstance(alt, list) and len(alt) == len(raw) else raw
 
 
 def _u_channels(u, n: int) -> np.ndarray:

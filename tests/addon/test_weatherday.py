@@ -73,3 +73,31 @@ def test_bad_dates_and_rooms_are_refused(room, tmp_path):
             weather_day_bundle(room, bad, cache_root=tmp_path)
     with pytest.raises(WeatherDayError, match="daylight coefficients"):
         weather_day_bundle(make_toy_bundle(2, 2, n_times=4), "06-21", cache_root=tmp_path)
+
+
+def test_the_denoised_display_of_a_weather_day_sums_the_denoised_patches(room, tmp_path):
+    """Display copies of the patch images (here: twice the raw ones) give the preview's
+    *Denoised* hour images: twice the raw hour images; the raw ones stay the numbers."""
+    import json
+    import shutil
+
+    from lightloop.bundle.lightmaps import read_exr
+
+    root = shutil.copytree(room.path, tmp_path / "copy")
+    man = json.loads((root / "manifest.json").read_text())
+    lm = man["lightmaps"]
+    dn = {}
+    for k in ("sky_patches", "sun_patches"):
+        dn[k] = [p.replace("lightmaps/", "lightmaps/denoised/") for p in lm[k]]
+        for a, b in zip(lm[k], dn[k]):
+            write_exr(root / b, 2.0 * read_exr(root / a)[0])
+    lm["denoised"] = dict(dn, method="test")
+    (root / "manifest.json").write_text(json.dumps(man))
+    b = load_bundle(root)
+    day = weather_day_bundle(b, "06-21", cache_root=tmp_path / "cache")
+    raw = bases.load_basis(day, "lightmap", denoised=False)
+    shown = bases.load_basis(day, "lightmap", denoised=True)
+    lit = [i for i in range(day.n_times) if day.D[i].any()]
+    assert lit and shown.denoised
+    for i in lit:
+        np.testing.assert_allclose(shown.daylight(i), 2.0 * raw.daylight(i), rtol=1e-5)

@@ -45,8 +45,9 @@ def planned(tiny_bundle):
     return spec, room, q, cache, plan.stage2(spec, room, q, cache), load_bundle(path)
 
 
-def _retarget(task, items, where: Path, key="items", seed=0, **quality):
-    """A copy of a planned task for ``items`` writing under ``where`` (its own names)."""
+def _retarget(task, items, where: Path, key="items", seed=0, denoise=False, **quality):
+    """A copy of a planned task for ``items`` writing under ``where`` (its own names; no
+    denoised display copies unless ``denoise``)."""
     where.mkdir(parents=True, exist_ok=True)
     p = dict(task["params"], **{key: items})
     if task["kind"] == "patch_bases":
@@ -55,8 +56,10 @@ def _retarget(task, items, where: Path, key="items", seed=0, **quality):
         outs += [where / f"lightmap_{i}.exr" for i in range(len(items)) if p["lightmap"]]
     else:
         outs = [where / "rows.npz"]
-    return dict(task, params=p, outputs=[str(o) for o in outs], log=None, seed=seed,
-                quality=dict(task["quality"], **quality))
+    q = dict(task["quality"], **quality)
+    if not denoise:
+        q["denoise_display"] = []
+    return dict(task, params=p, outputs=[str(o) for o in outs], log=None, seed=seed, quality=q)
 
 
 def _first(tasks, kind, patch_kind=None):
@@ -176,8 +179,10 @@ def test_each_sun_patch_lightmap_reads_its_coefficient_row(planned, tmp_path):
     east = [it for it in sun if abs(it["room_azimuth_deg"] - 100.0) < 20 and 25 < it["elevation_deg"] < 40]
     assert len(east) >= 2
     items = [east[0], east[-1]]                     # the lowest and the highest: far apart
-    pb = _retarget(_first(tasks, "patch_bases", "sun"), items, tmp_path / "bases")
+    pb = _retarget(_first(tasks, "patch_bases", "sun"), items, tmp_path / "bases", denoise=True)
     WK.run_task(pb)
+    for o in pb["outputs"][1:]:          # the display copies beside each raw basis
+        assert Path(o).is_file() and (Path(o).parent / "denoised" / Path(o).name).is_file()
     lms = [read_exr(o)[0].astype(float) for o in pb["outputs"][1 + len(items) * len(pb["params"]["views"]):]]
     st = _first(tasks, "sun_patches")
     rows = []

@@ -153,10 +153,16 @@ def test_the_plan_covers_every_patch_once_and_touches_no_other_task(tiny, want, 
         {t["id"]: t["hash"] for t in plain}                  # asking for pictures re-bakes nothing
     got = sorted((t["params"]["kind"], it["index"]) for t in pb for it in t["params"]["items"])
     assert got == sorted([("sky", k) for k in range(146)] + [("sun", int(k)) for k in cp["suns"].indices])
+    from lightloop.farm.denoise import should_denoise
+
+    q = get_quality("draft")
     for t in pb:
         n = len(t["params"]["items"])
-        assert len(t["outputs"]) == 1 + n * (len(s.views) * views + lightmap)
+        nv, nl = n * len(s.views) * views, n * lightmap
+        dn = nv * should_denoise(q, "daylight_view") + nl * should_denoise(q, "daylight_lightmap")
+        assert len(t["outputs"]) == 1 + nv + nl + dn          # + the denoised display copies
         assert len(set(t["outputs"])) == len(t["outputs"]) and t["outputs"][0].endswith(".json")
+        assert all("/denoised/" in o for o in t["outputs"][1 + nv + nl:])
 
 
 def test_patch_bases_need_weather_a_known_value_and_views(tiny):
@@ -175,11 +181,14 @@ def test_the_assembler_lists_the_patches_in_coefficient_order_or_refuses(tiny):
     cp = plan.coefficient_plan(s, get_quality("draft"))
     coeff = {"sky_mf": cp["sky_mf"], "sun_indices": cp["suns"].indices}
     lm, views = {}, {"overview": {}}
-    AS._add_patch_bases(tasks, lm, views, coeff)
+    AS._add_patch_bases(tasks, lm, views, coeff, frozenset({"daylight_view", "daylight_lightmap"}))
     assert lm["sky_patches"][5] == "lightmaps/sky_patch_0005.exr"
+    assert lm["denoised"]["sky_patches"][5] == "lightmaps/denoised/sky_patch_0005.exr"
+    assert views["overview"]["denoised"]["sun_patches"][0].startswith("views/overview/denoised/sun_patch_")
     assert [int(x[-8:-4]) for x in views["overview"]["sun_patches"]] == list(cp["suns"].indices)
     outs = {o for t in tasks if t["kind"] == "patch_bases" for o in t["outputs"]}
-    for rel in lm["sky_patches"] + lm["sun_patches"] + views["overview"]["sky_patches"]:
+    for rel in (lm["sky_patches"] + lm["sun_patches"] + views["overview"]["sky_patches"]
+                + lm["denoised"]["sun_patches"] + views["overview"]["denoised"]["sky_patches"]):
         assert f"/tmp/x/{rel}" in outs                      # each listed image is a task output
     short = [t for t in tasks if t["id"] != "bases.sun.mf6.003"]
     with pytest.raises(AS.AssembleError, match="missing 16 patches"):
@@ -203,3 +212,25 @@ def test_a_rebaked_bundle_is_not_served_from_the_cache(tmp_path):
     st = mf.stat()
     os.utime(mf, ns=(st.st_atime_ns, st.st_mtime_ns + 10 ** 9))
     assert bases.load_basis(load_bundle(b.path), "view", "v").has_patches
+
+
+def test_pictures_for_the_eye_take_the_denoised_patch_copies(tmp_path):
+    """With the farm's display copies listed, ``denoised=True`` sums them and ``False`` the
+    raw bases; a list of the wrong length is ignored (the raw ones are shown)."""
+    b, _, rel = _patch_bundle(tmp_path, np.random.default_rng(8))
+    mf = Path(b.path) / "manifest.json"
+    man = json.loads(mf.read_text())
+    dn = {k: [p.replace("views/v/", "views/v/denoised/") for p in rel[k]] for k in ("sky_patches", "sun_patches")}
+    man["views"]["v"]["denoised"] = dict(dn, method="test")
+    mf.write_text(json.dumps(man))
+    b2 = load_bundle(b.path)
+    shown = bases.load_basis(b2, "view", "v", denoised=True)
+    raw = bases.load_basis(b2, "view", "v", denoised=False)
+    assert shown.sky_paths[0].endswith("views/v/denoised/sky_patch_0000.exr")
+    assert raw.sky_paths[0].endswith("views/v/sky_patch_0000.exr")
+    man["views"]["v"]["denoised"]["sky_patches"].pop()
+    mf.write_text(json.dumps(man))
+    st = mf.stat()
+    import os
+    os.utime(mf, ns=(st.st_atime_ns, st.st_mtime_ns + 10 ** 9))
+    assert bases.load_basis(load_bundle(b.path), "view", "v", denoised=True).sky_paths == raw.sky_paths
