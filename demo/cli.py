@@ -95,7 +95,7 @@ def add_commands(subparsers) -> None:
                     "experiments finish).")
     p.add_argument("--out", default="out", help="output folder (default: out)")
     p.add_argument("--quality", default="draft", help="bake quality: draft|preview|final "
-                   "(default draft: the whole demo ~42 min cold on 2 cores, mostly baking; higher = less noise)")
+                   "(default draft: the whole demo ~45 min cold on 2 cores, mostly baking; higher = less noise)")
     p.add_argument("--only", default=None,
                    help="comma list of parts: exp1,exp2,exp3,exp4,annual,sweep,shade,video,bench (default: all)")
     p.add_argument("--workers", type=int, default=None, help="bake worker processes")
