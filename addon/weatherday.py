@@ -70,7 +70,7 @@ def weather_day_bundle(bundle, date: str, weather_path: str | None = None,
     north = float((bundle.site or {}).get("north_deg", 0.0) or 0.0)
     sun = [{"azimuth_deg": float(sky.sun_azimuth_deg[r]), "elevation_deg": float(sky.sun_elevation_deg[r]),
             "room_azimuth_deg": float((sky.sun_azimuth_deg[r] - north) % 360.0),
-            "strength": float(sky.sun_lux[r] / bases.LM_PER_W) if sky.sun_index[r] >= 0 else 0.0,
+            "strength": sky.hour_weights(int(r))[2],        # E_n / 683 W/m^2, 0 without sun
             "sky_strength": None} for r in rows]
     extra = json.loads(json.dumps(bundle.extra))          # a deep copy of plain JSON
     farm = extra.get("farm")

@@ -110,7 +110,9 @@ def hour_pictures(res, bundle: Bundle, out_dir: str | Path, hours=None) -> list[
                                "view": None, "plan": None}
         if view is not None:
             img = bases.compose(view, u, daylight=view.patch_daylight(*w))
-            eye = img if shown is view else bases.compose(shown, u, daylight=shown.patch_daylight(*w))
+            same = (not shown.denoised and shown.sky_paths == view.sky_paths
+                    and shown.sun_paths == view.sun_paths)
+            eye = img if same else bases.compose(shown, u, daylight=shown.patch_daylight(*w))
             name = f"hour_{key}.png"
             short = (f"{key}: {sky.times[t][:16].replace('T', ' ')}, law {res.power['law'][t]:.0f} W"
                      + (" (denoised display)" if shown.denoised else ""))

@@ -365,9 +365,6 @@ def coefficient_tasks(spec: RoomSpec, room: dict[str, Any], q: Quality, cache: P
     points after the room's sensors (their rows follow the sensors' in each output; the sun
     patches also read the points with direct light only, LM-83's ASE rule), and a
     ``sensor_c`` task ``workplane.fixtures`` gives each fixture's share at the points."""
-    from ..climate.patches import reinhart
-    from .skypatch import patch_bounds
-
     cp = coefficient_plan(spec, q)
     if cp is None:
         return []
@@ -386,9 +383,9 @@ def coefficient_tasks(spec: RoomSpec, room: dict[str, Any], q: Quality, cache: P
                            [str(cache / "workplane" / "C.npz")], cache,
                            {"room": slim, "sensors": wp, "frame": frame, "z_cam": z_cam}, q, **common))
     direct = {"direct_from": len(sensor_p) - len(wp)} if wp else {}
-    P = reinhart(cp["sky_mf"]).count
-    for c0 in range(0, P, SKY_PATCH_CHUNK):
-        pts = [{"index": k, "bounds": patch_bounds(cp["sky_mf"], k)} for k in range(c0, min(P, c0 + SKY_PATCH_CHUNK))]
+    sky_items, sun_items = patch_items(cp)
+    for c0 in range(0, len(sky_items), SKY_PATCH_CHUNK):
+        pts = sky_items[c0:c0 + SKY_PATCH_CHUNK]
         tid = f"sky.mf{cp['sky_mf']}.{c0 // SKY_PATCH_CHUNK:03d}"
         tasks.append(_task(tid, "sky_patches",
                            {"G": G, "S": S_all, "frame": frame, "z": z_cam, "patches": pts,
@@ -396,11 +393,8 @@ def coefficient_tasks(spec: RoomSpec, room: dict[str, Any], q: Quality, cache: P
                            [str(cache / "coefficients" / f"{tid}.npz")], cache,
                            {"room": slim, "sensors": sensor_p, "frame": frame, "z_cam": z_cam,
                             "patches": pts, "north_deg": north}, q, **common))
-    suns = cp["suns"]
-    az, el = sun_patch_angles(suns, north)
-    for c0 in range(0, suns.count, SUN_PATCH_CHUNK):
-        part = [{"index": int(suns.indices[i]), "room_azimuth_deg": float(az[i]),
-                 "elevation_deg": float(el[i])} for i in range(c0, min(suns.count, c0 + SUN_PATCH_CHUNK))]
+    for c0 in range(0, len(sun_items), SUN_PATCH_CHUNK):
+        part = sun_items[c0:c0 + SUN_PATCH_CHUNK]
         tid = f"sun.mf{cp['sun_mf']}.{c0 // SUN_PATCH_CHUNK:03d}"
         tasks.append(_task(tid, "sun_patches",
                            {"G": G, "S": S_all, "frame": frame, "z": z_cam, "suns": part,
@@ -408,16 +402,28 @@ def coefficient_tasks(spec: RoomSpec, room: dict[str, Any], q: Quality, cache: P
                            [str(cache / "coefficients" / f"{tid}.npz")], cache,
                            {"room": slim, "sensors": sensor_p, "frame": frame, "z_cam": z_cam,
                             "suns": part, **direct}, q, **common))
-    tasks += patch_bases_tasks(spec, room, q, cache, cp, G=G, slim=slim, common=common)
+    tasks += patch_bases_tasks(spec, room, q, cache, cp, sky_items, sun_items, G=G, slim=slim,
+                               common=common)
     return tasks
 
 
-def sun_patch_angles(suns, north_deg: float) -> tuple[np.ndarray, np.ndarray]:
-    """(room azimuth, elevation) in degrees of each sun-patch centre, in the room frame."""
-    dirs = suns.directions(north_deg)
+def patch_items(cp: dict[str, Any]) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+    """The task items of every sky patch (``index``, ``bounds``) and every sun patch
+    (``index``, its centre's ``room_azimuth_deg`` and ``elevation_deg`` in the room frame)
+    of :func:`coefficient_plan` ``cp``: the coefficient tasks and the patch-bases tasks
+    take the same ones."""
+    from ..climate.patches import reinhart
+    from .skypatch import patch_bounds
+
+    mf = cp["sky_mf"]
+    sky = [{"index": k, "bounds": patch_bounds(mf, k)} for k in range(reinhart(mf).count)]
+    suns = cp["suns"]
+    dirs = suns.directions(cp["north_deg"])
     el = np.degrees(np.arcsin(np.clip(dirs[:, 2], -1, 1)))
     az = np.degrees(np.arctan2(dirs[:, 0], dirs[:, 1])) % 360.0
-    return az, el
+    sun = [{"index": int(k), "room_azimuth_deg": float(a), "elevation_deg": float(e)}
+           for k, a, e in zip(suns.indices, az, el)]
+    return sky, sun
 
 
 def patch_base_rel(kind: str, what: str, index: int, view: str | None = None) -> str:
@@ -428,15 +434,15 @@ def patch_base_rel(kind: str, what: str, index: int, view: str | None = None) ->
 
 
 def patch_bases_tasks(spec: RoomSpec, room: dict[str, Any], q: Quality, cache: Path, cp: dict[str, Any],
-                      *, G, slim, common) -> list[dict[str, Any]]:
+                      sky: list[dict[str, Any]], sun: list[dict[str, Any]], *, G, slim,
+                      common) -> list[dict[str, Any]]:
     """``patch_bases`` tasks (``[daylight] patch_bases``; docs/farm.md, "Patch bases"): per
-    sky patch (unit radiance alone) and per sun patch (a 1 W/m^2 sun alone) the display
+    sky patch of ``sky`` (unit radiance alone) and per sun patch of ``sun`` (a 1 W/m^2 sun
+    alone; :func:`patch_items`) the display
     bases the spec names, each named view rendered and/or the atlas baked, in chunks of
     :data:`PATCH_BASES_CHUNK`; none when the spec does not ask. Separate from the sensor-row
     tasks, so asking for pictures later re-bakes no coefficient."""
-    from ..climate.patches import reinhart
     from .roomspec import PATCH_BASES
-    from .skypatch import patch_bounds
 
     want = getattr(spec.daylight, "patch_bases", None)
     if want is None:
@@ -450,10 +456,6 @@ def patch_bases_tasks(spec: RoomSpec, room: dict[str, Any], q: Quality, cache: P
                          "or use patch_bases = \"lightmaps\"")
     north = cp["north_deg"]
     key_q = _q(q, *_BAKE, *_VIEW) if lightmap else _q(q, *_VIEW)
-    sky = [{"index": k, "bounds": patch_bounds(cp["sky_mf"], k)} for k in range(reinhart(cp["sky_mf"]).count)]
-    az, el = sun_patch_angles(cp["suns"], north)
-    sun = [{"index": int(k), "room_azimuth_deg": float(a), "elevation_deg": float(e)}
-           for k, a, e in zip(cp["suns"].indices, az, el)]
     tasks = []
     for kind, mf, mine in (("sky", cp["sky_mf"], sky), ("sun", cp["sun_mf"], sun)):
         for c0 in range(0, len(mine), PATCH_BASES_CHUNK):

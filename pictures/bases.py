@@ -96,12 +96,7 @@ class BasisStack:
         if hit is not None:
             self._day.move_to_end(t)
             return hit
-        img = read_exr(self.time_paths[t], self.stride)[0]
-        H, W = self.shape
-        if img.shape[:2] != (H, W):
-            raise PictureError(f"{self.time_paths[t]}: {img.shape[1]} x {img.shape[0]} pixels, the "
-                               f"fixture bases are {W} x {H}; re-bake the bundle")
-        planes = np.ascontiguousarray(np.moveaxis(img, -1, 0), dtype=np.float32)
+        planes = self._planes(self.time_paths[t])
         self._day[t] = planes
         while len(self._day) > DAYLIGHT_CACHE:
             self._day.popitem(last=False)
@@ -113,16 +108,22 @@ class BasisStack:
         """Per-patch daylight bases (``[daylight] patch_bases``): any hour of a weather year."""
         return bool(self.sky_paths)
 
-    def _read_planes(self, path: str) -> np.ndarray:
-        img = read_exr(path, self.stride)[0] if Path(path).is_file() else None
-        if img is None:
-            raise PictureError(f"{self.source}/manifest.json: {self.kind} '{self.name}': patch basis "
-                               f"{path} is missing; re-bake the bundle (the farm resumes)")
+    def _planes(self, path: str) -> np.ndarray:
+        """One daylight image of this set as planes (3, H, W) float32, at the set's stride
+        and checked against the fixture bases' size."""
+        img = read_exr(path, self.stride)[0]
         H, W = self.shape
         if img.shape[:2] != (H, W):
-            raise PictureError(f"{path}: {img.shape[1]} x {img.shape[0]} pixels, the fixture bases "
-                               f"are {W} x {H}; re-bake the bundle")
+            raise PictureError(f"{path}: {img.shape[1]} x {img.shape[0]} pixels, the "
+                               f"fixture bases are {W} x {H}; re-bake the bundle")
         return np.ascontiguousarray(np.moveaxis(img, -1, 0), dtype=np.float32)
+
+    def _read_planes(self, path: str) -> np.ndarray:
+        """A patch basis (:meth:`_planes`), named in the error when its file is missing."""
+        if not Path(path).is_file():
+            raise PictureError(f"{self.source}/manifest.json: {self.kind} '{self.name}': patch basis "
+                               f"{path} is missing; re-bake the bundle (the farm resumes)")
+        return self._planes(path)
 
     def patch_daylight(self, sky_radiance, sun_index: int = -1, sun_irradiance: float = 0.0,
                        max_bytes: int = MAX_STACK_BYTES) -> np.ndarray:
@@ -203,7 +204,7 @@ def load_basis(bundle: Bundle, kind: str | None = None, name: str | None = None,
     except OSError:
         stamp = None
     key = (str(root.resolve()), kind, name, bool(denoised), stamp,
-           hash(json.dumps(spec, sort_keys=True, default=str)), hash(tuple(time_rel)))
+           hash(json.dumps(spec, sort_keys=True, default=str)))
     if key in _CACHE:
         return _CACHE[key]
     missing = [f for f in bundle.fixture_ids if f not in fx_paths]
