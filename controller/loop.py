@@ -601,15 +601,16 @@ def run_batch(C_hat, y_des, D, weights, *, adjacency, e, iterations: int = 30, u
 
     With ``C_plant = C_hat`` and ``accelerate`` (the default) the settings are grouped by
     ``(aUc, aUb)``: ``aE`` does not enter the Hessian, so a group shares ``H``, ``eta`` and
-    the exact-jump operator, and each setting of a group jumps a whole step whenever no clip
-    can act (docs/controller.md, "Exact jump"; the settings that cannot jump a step run its
-    K plain iterations, all such settings together). Otherwise, or with
-    ``accelerate=False``, the K plain iterations run for all settings: the S states are the
-    columns of one (3N, S) matrix, so an iteration is one matrix product plus a Laplacian
-    product. ``dtype=np.float32`` computes the plain iterations (and the grouped path's jump
-    products) in float32, about half their time; a trajectory that passes near a clip then
-    moves by more than float32's rounding (up to 2e-3 over a year, docs/controller.md), and
-    ``u``, ``y`` are stored as ``dtype``.
+    the eigenbasis of ``H``, and each setting jumps a whole step where the exact tests show
+    that no clip can act (docs/controller.md, "Exact jump" and "Many weight settings"; runs
+    of jumps are computed a window of steps at a time in the eigenbasis, and the settings
+    that cannot jump a step run its K plain iterations, all such settings together).
+    Otherwise, or with ``accelerate=False``, the K plain iterations run for all settings:
+    the S states are the columns of one (3N, S) matrix, so an iteration is one matrix
+    product plus a Laplacian product. ``dtype=np.float32`` computes the plain iterations in
+    float32, about half their time; a trajectory that passes near a clip then moves by more
+    than float32's rounding (up to 2e-3 over a year, docs/controller.md), and ``u``, ``y``
+    are stored as ``dtype`` (the grouped path keeps the jumps and the figures in float64).
 
     ``workers`` processes share the grouped path's settings (default: the CPUs this process
     may use when the sweep is large enough to repay starting them, else none; 1 runs them in
@@ -707,6 +708,39 @@ def _sparse_if_sparse(lap):
     return csr_matrix(lap)
 
 
+def _lap_accumulate():
+    """``f(lap, Y, out)``: ``out += lap @ Y`` for a CSR ``lap`` and C-contiguous float64 ``Y``
+    and ``out`` (2-D), or None. It is SciPy's own kernel for ``lap @ Y``
+    (``scipy.sparse._sparsetools.csr_matvecs``, which adds into its output) called without
+    the Python layers around it and without the temporary: in the plain iterations those
+    were ~15 % of an iteration at 150 columns. A private function, so it is checked
+    against the public product once and not used if it is missing or differs."""
+    try:
+        from scipy.sparse import _sparsetools
+        kernel = _sparsetools.csr_matvecs
+        from scipy.sparse import csr_matrix
+        probe = csr_matrix(np.array([[2.0, -1.0, 0.0], [-1.0, 2.0, -1.0], [0.0, -1.0, 1.0]]))
+        Y = np.arange(6.0).reshape(3, 2)
+        out = np.ones((3, 2))
+
+        def f(lap, Y, out):
+            if Y.flags.c_contiguous and out.flags.c_contiguous:
+                kernel(lap.shape[0], lap.shape[1], Y.shape[1], lap.indptr, lap.indices,
+                       lap.data, Y.ravel(), out.ravel())
+            else:
+                out += lap @ Y
+
+        f(probe, Y, out)
+        if not np.array_equal(out, 1.0 + probe @ Y):
+            return None
+        return f
+    except Exception:  # pragma: no cover - a SciPy without it
+        return None
+
+
+_LAP_ADD: list = []   # [f or None], found on first use (SciPy's sparse module loads then)
+
+
 class _PlainColumns:
     """The K plain iterations for many settings at once, states as columns of (3N, S)::
 
@@ -718,13 +752,29 @@ class _PlainColumns:
         self.Q2, self.lap, self.dt = Q2.astype(dt), _sparse_if_sparse(lap.astype(dt)), dt
         self.n3 = Q2.shape[0]
         self.blocks = _channel_blocks(self.Q2)
+        sparse_f64 = hasattr(self.lap, "indptr") and np.dtype(dt) == np.float64
+        if sparse_f64 and not _LAP_ADD:
+            _LAP_ADD.append(_lap_accumulate())
+        self.lap_add = _LAP_ADD[0] if sparse_f64 else None
         self.wc_all = 2.0 * Wt[:, 0]                      # 2 aUc
         self.wb_all = 2.0 * Wt[:, 1] / 3.0 - 2.0 * Wt[:, 0]  # 2 aUb/3 - 2 aUc
         self.etas = etas
 
-    def grad(self, X, Lt, wc, wb, out):
-        """out = 2 C_hat^T C X + R_s X + Lt, column by column (Lt: the linear terms)."""
+    def weights(self, cols, S):
+        """The per-column weights as full arrays for ``grad`` (a contiguous product is
+        about twice as fast as one that broadcasts a row): ``2 aUc`` as (N, 3, S) and
+        ``(2 aUb/3 - 2 aUc) / 3`` as (N, S)."""
+        N = self.n3 // 3
+        wc = self.wc_all[cols].astype(self.dt)
+        wb = (self.wb_all[cols] * (1.0 / 3.0)).astype(self.dt)
+        return (np.ascontiguousarray(np.broadcast_to(wc, (N, 3, S))),
+                np.ascontiguousarray(np.broadcast_to(wb, (N, S))))
+
+    def grad(self, X, Lt, cols, out, full=None):
+        """out = 2 C_hat^T C X + R_s X + Lt, column by column (Lt: the linear terms, or
+        None); ``cols`` picks the columns' settings, ``full`` is ``weights(cols, S)``."""
         N, S = self.n3 // 3, X.shape[1]
+        wcf, wbf = self.weights(cols, S) if full is None else full
         X3 = X.reshape(N, 3, S)
         if self.blocks is None:
             np.matmul(self.Q2, X, out=out)
@@ -734,25 +784,32 @@ class _PlainColumns:
                 np.matmul(Qk, X3[:, k, :], out=o3[:, k, :])
         bb = X3[:, 0] + X3[:, 1]                          # (a strided sum is 5x slower)
         bb += X3[:, 2]
-        bb *= wb[None, :] * self.dt.type(1.0 / 3.0)       # (2 aUb/3 - 2 aUc) b
-        Wm = X3 * wc[None, None, :]
+        bb *= wbf                                         # (2 aUb/3 - 2 aUc) b
+        Wm = X3 * wcf
         Wm += bb[:, None, :]                              # 2 aUc c + (2 aUb / 3) b
-        out += (self.lap @ Wm.reshape(N, 3 * S)).reshape(self.n3, S)
-        out += Lt
+        if self.lap_add is not None:
+            self.lap_add(self.lap, Wm.reshape(N, 3 * S), out.reshape(N, 3 * S))
+        else:
+            out += (self.lap @ Wm.reshape(N, 3 * S)).reshape(self.n3, S)
+        if Lt is not None:
+            out += Lt
         return out
 
     def iterate(self, X, Lt, K, cols=None):
-        """K plain iterations on X (3N, S') in place; ``cols`` picks the settings' weights."""
+        """K plain iterations on X (3N, S') in place; ``cols`` picks the settings' weights.
+        (The clip is a maximum and a minimum against full arrays of 0 and 1: against a
+        scalar they take six times as long.)"""
         sel = slice(None) if cols is None else cols
-        wc = self.wc_all[sel].astype(self.dt)
-        wb = self.wb_all[sel].astype(self.dt)
-        eta_row = self.etas[sel][None, :].astype(self.dt)
+        full = self.weights(sel, X.shape[1])
+        eta = np.ascontiguousarray(np.broadcast_to(self.etas[sel].astype(self.dt), X.shape))
+        lo, hi = np.zeros_like(X), np.ones_like(X)
         G = np.empty_like(X)
         for _ in range(K):
-            self.grad(X, Lt, wc, wb, G)
-            G *= eta_row
+            self.grad(X, Lt, sel, G, full)
+            G *= eta
             X -= G
-            _clip(X, 0.0, 1.0, out=X)
+            np.maximum(X, lo, out=X)
+            np.minimum(X, hi, out=X)
         return X
 
 
@@ -784,7 +841,7 @@ def _batch_plain(C_hat, Cp, y_des, D, Wt, etas, e, adj, K, X0, pwv, record, dt):
         muUb = np.einsum("ns,ns->s", b, lapd @ b)
         Jt[:, t] = (np.einsum("sm,sm->s", r, r) + Wt[:, 0] * muUc + Wt[:, 1] * muUb
                     + Wt[:, 2] * (e @ Xd))
-        Gd = pc.grad(X, Lt, pc.wc_all.astype(dt), pc.wb_all.astype(dt), G).astype(float)
+        Gd = pc.grad(X, Lt, slice(None), G).astype(float)
         step = Xd - np.clip(Xd - etas[None, :] * Gd, 0.0, 1.0)
         KK[:, t] = np.sqrt(np.einsum("is,is->s", step, step)) / etas
         PW[:, t] = pwv @ Xd
@@ -797,23 +854,16 @@ def _batch_plain(C_hat, Cp, y_des, D, Wt, etas, e, adj, K, X0, pwv, record, dt):
 
 def _batch_grouped(C_hat, G0, y_des, D, Wt, etas, e, adj, K, X0, pwv, record, dt,
                    workers):
-    """Settings grouped by (aUc, aUb, eta); each group shares H and the jump operator.
+    """Settings grouped by (aUc, aUb, eta); each group shares H and its eigenbasis.
 
-    Per step (:func:`_grouped_chunk`): ``H u`` for every setting from one shared product
-    (the gradient ``g_0``, and the previous step's J and kkt), the jumps ``M_K g_0`` of all
-    groups as one batched product; a setting jumps when the ball of radius ``||M_K g_0||``
-    around its ``u`` lies in the box or, failing that, the segment bound (test 1b,
-    :func:`_segment_test`) or the per-channel bound (test 2; docs/controller.md, "Exact
-    jump") holds; else it runs the K plain iterations (all such settings together,
-    :class:`_PlainColumns`). The figures::
-
-        g = H u + lin_t + aE e,   J = u . (H u / 2 + lin_t + aE e) + ||d_t - y_des||^2
-
-    (J is quadratic with Hessian H). Settings are independent: the groups are dealt out,
-    interleaved, to parts whose operators fit in :data:`_GROUP_OPS_BYTES` together, and
-    ``workers`` processes run the parts (:func:`_map_parts`; threads, where processes
-    cannot be forked safely, were measured 1.2x slower: the per-step Python work holds the
-    GIL).
+    The time loop of each part is :func:`.eigen_sweep.grouped_part`: settings that jump do
+    so a window of steps at a time in the eigenbasis, each step checked by the exact tests
+    (docs/controller.md, "Exact jump"); the others run the K plain iterations together
+    (:class:`_PlainColumns`) and are tested for a jump again one step at a time. Settings
+    are independent: the groups are dealt out, interleaved, to parts whose operators fit in
+    :data:`_GROUP_OPS_BYTES` together, and ``workers`` processes run the parts
+    (:func:`_map_parts`; threads, where processes cannot be forked safely, were measured
+    1.2x slower: the per-step Python work holds the GIL).
     """
     T, m3 = D.shape
     S, n3 = X0.shape
@@ -822,7 +872,7 @@ def _batch_grouped(C_hat, G0, y_des, D, Wt, etas, e, adj, K, X0, pwv, record, dt
     gid = np.array([keys.setdefault((float(w[0]), float(w[1]), float(h)), len(keys))
                     for w, h in zip(Wt, etas)], dtype=np.intp)
     order = np.argsort(gid, kind="stable")
-    per_group = 4 * n3 * n3 * 8      # M_K, a float32 M_K, V (float64 while set up), |V| (2)
+    per_group = 4 * n3 * n3 * 8      # V, |V|, M_K and the Hessian while it is set up
     groups_per_chunk = max(1, _GROUP_OPS_BYTES // (per_group * workers))
     key_list = list(keys)
     Us = np.empty((S, T, n3), dtype=dt) if record else None
@@ -850,7 +900,7 @@ def _batch_grouped(C_hat, G0, y_des, D, Wt, etas, e, adj, K, X0, pwv, record, dt
 
 
 def _map_parts(args, jobs, workers):
-    """:func:`_grouped_chunk` for each ``(rows, groups)`` of ``jobs`` with the shared
+    """:func:`.eigen_sweep.grouped_part` for each ``(rows, groups)`` of ``jobs`` with the shared
     ``args``, in order: in this process, or on ``workers`` forked processes where forking is
     safe (Linux, and this process runs no other thread), else on ``workers`` threads (a
     server, Blender). Either way each worker runs BLAS on one thread. (Spawned processes
@@ -881,7 +931,8 @@ def _one_blas_thread():
 
 def _part(rows, groups, args):
     """One job of :func:`_map_parts` (a module-level function: a process pool pickles it)."""
-    return _grouped_chunk(rows, groups, *args)
+    from .eigen_sweep import grouped_part
+    return grouped_part(rows, groups, *args)
 
 
 def _segment_rho(x: np.ndarray, K: int) -> float:
@@ -910,171 +961,3 @@ def _segment_test(X, Delta, r, rho):
     a = (0.5 * (1.0 - rho))[:, None] * rr
     bd = (0.5 * (1.0 + rho))[:, None] * Delta
     return np.all((X >= a + bd) & (1.0 - X >= a - bd), axis=1)
-
-
-def _float32_margin(n: int) -> float:
-    """Relative margin that makes test 2 computed in float32 an upper bound of the exact
-    one. With ``u = 2^-24``, ``c^ = fl(g^T V^)`` errs by at most ``gamma_(n+3) |V|^T |g|``
-    (the casts of ``g`` and ``V`` and the dot products, any summation order), and
-    ``b^ = fl(|V^| fl(s^ |c^|))`` underestimates ``|V| (s |c^|)`` by at most a factor
-    ``1 + gamma_(n+4)`` (all terms are non-negative), so the exact bound is at most
-    ``b^ (1 + tol) + tol ||g||_inf (|V| s |V|^T 1)`` with ``tol = 2 (n + 4) u`` (twice
-    ``gamma_(n+4)``, for the float64 rounding of the correction itself)."""
-    return 2.0 * (n + 4) * 2.0 ** -24
-
-
-def _safe_bound(b32, g, wq, tol):
-    """The float32 test-2 bound ``b32`` (rows) raised to a sure upper bound of the exact one
-    (:func:`_float32_margin`; ``g`` the rows' gradients, ``wq`` their ``|V| s |V|^T 1``)."""
-    gmax = np.abs(g).max(axis=1)
-    return b32 * (1.0 + tol) + (tol * gmax[:, None]) * wq + 1e-30
-
-
-#: Test 2 runs as one batched pair of products over every group when at least this share of
-#: the settings needs it (the products are bound by reading the operators, not by rows),
-#: else group by group.
-_BATCHED_TEST2_SHARE = 0.25
-
-
-def _grouped_chunk(rows, chunk_groups, gid, key_list, Q2, lapd, Lin, c0, C_hat, D, Wt, etas,
-                   e, adj, K, X0, pwv, record, dt):
-    """The whole time loop for the settings ``rows`` (sorted by group); see _batch_grouped.
-
-    Per step: ``H u`` for every setting from one shared product (``2 C_hat^T C`` is common
-    to all; the regulariser is a Laplacian product with per-setting weights), the gradient
-    ``g_0 = H u + lin_t + aE e``, then the jumps ``M_K g_0`` of all groups as one batched
-    product: the settings sit in a (G, S_max) table of slots (a group with fewer settings
-    pads with a zero row that is never read back). The states, ``H u`` and the figures are
-    float64; the jump products and the plain iterations are in ``dt`` (float32: about half
-    their cost, but a trajectory passing near a clip moves by more than its rounding; see
-    :func:`run_batch`)."""
-    T, m3 = D.shape
-    n3 = Q2.shape[0]
-    N = n3 // 3
-    S = len(rows)
-    g_rows = gid[rows]
-    groups = list(chunk_groups)
-    G = len(groups)
-    spans = [(int(np.searchsorted(g_rows, q, "left")), int(np.searchsorted(g_rows, q, "right")))
-             for q in groups]
-    sizes = np.array([b - a for a, b in spans])
-    slot = np.full((G, max(1, int(sizes.max()))), S, dtype=np.intp)  # S: the padding row
-    for j, (a, b) in enumerate(spans):
-        slot[j, :b - a] = np.arange(a, b)
-    valid = (slot < S).ravel()                 # slot[valid] is 0..S-1 in order
-    row_group = np.repeat(np.arange(G), sizes)  # each setting's group (index in the chunk)
-    Xs = X0[rows].astype(float)                 # (S, 3N), group order
-    aE = Wt[rows, 2]
-    eta_r = etas[rows]
-    Mk = np.zeros((G, n3, n3))
-    V = np.zeros((G, n3, n3))
-    s_mk = np.zeros((G, n3))
-    jump_g = np.zeros(G, dtype=bool)
-    rho = np.zeros(G)
-    for j, q in enumerate(groups):
-        aUc, aUb, eta_q = key_list[q]
-        parts = _jump_parts(Q2 + regulariser_matrix(adj, N, (aUc, aUb, 0.0)), eta_q, K)
-        if parts is None:
-            continue
-        V[j], s_mk[j] = parts[0], parts[1]
-        Mk[j] = (V[j] * s_mk[j]) @ V[j].T
-        rho[j] = _segment_rho(parts[3], K)
-        jump_g[j] = True
-    # test 2 runs in float32 (it reads two operators per group each step; at 10 settings a
-    # group the products are bound by memory, so half the bytes is about half the time)
-    # with a rigorous margin for its rounding (:func:`_float32_margin`)
-    V32 = V.astype(np.float32)
-    absV32T = np.abs(V32).transpose(0, 2, 1)
-    s32 = s_mk.astype(np.float32)
-    absV = np.abs(V)
-    wq = np.einsum("gij,gj->gi", absV, s_mk * absV.sum(axis=1))  # |V| s |V|^T 1
-    del absV, V                                 # only the float32 copies are read
-    tol = _float32_margin(n3)
-    pos = np.flatnonzero(valid)                 # slot-table position of each setting
-    g32 = np.zeros((S + 1, n3), dtype=np.float32)
-    Mk_dt = Mk.astype(dt, copy=False)
-    can_jump = jump_g[row_group]
-    aE_e = aE[:, None] * e[None, :]
-    pc = _PlainColumns(Q2, lapd, Wt[rows], eta_r, dt)
-    PW, Jt, KK = np.empty((S, T)), np.empty((S, T)), np.empty((S, T))
-    Us = np.empty((S, T, n3)) if record else None
-    Ys = np.empty((S, T, m3)) if record else None
-    n_jumps = np.zeros(S, dtype=np.intp)
-    g0 = np.zeros((S + 1, n3), dtype=dt)        # the last row pads the slot table
-    HX = np.empty((S, n3))
-    Xt, HXt = np.empty((n3, S)), np.empty((n3, S))
-    pc64 = (pc if np.dtype(dt) == np.float64              # H u always in float64
-            else _PlainColumns(Q2, lapd, Wt[rows], eta_r, np.dtype(float)))
-
-    def hessian_products():
-        """``HX = H_s u_s`` for every setting s, as the plain iterations compute it (the
-        states as columns: channel blocks and the sparse Laplacian apply)."""
-        np.copyto(Xt, Xs.T)
-        pc64.grad(Xt, 0.0, pc64.wc_all, pc64.wb_all, HXt)
-        np.copyto(HX, HXt.T)
-
-    def figures(t):
-        """J, kkt, power (and u, y) of step t from X (its end) and HX = H X."""
-        lin = Lin[t][None, :] + aE_e
-        g = HX + lin
-        Jt[:, t] = np.einsum("ij,ij->i", Xs, 0.5 * HX + lin) + c0[t]
-        step = Xs - np.clip(Xs - eta_r[:, None] * g, 0.0, 1.0)
-        KK[:, t] = np.sqrt(np.einsum("ij,ij->i", step, step)) / eta_r
-        PW[:, t] = Xs @ pwv
-        if record:
-            Us[:, t] = Xs
-            Ys[:, t] = Xs @ C_hat.T + D[t]
-
-    def per_channel(idx, grad):
-        """Test 2 of the exact jump for the settings ``idx`` (the ball and test 1b failed):
-        no clip in iteration 1 and ``|V| (s_mk |V^T g_0|) <= min(u, 1 - u)`` channel by
-        channel, the bound computed in float32 and raised by its worst-case rounding."""
-        xi = Xs[idx]
-        v = xi - eta_r[idx, None] * grad[idx]
-        inside = (v.min(axis=1) >= 0.0) & (v.max(axis=1) <= 1.0)
-        idx, xi = idx[inside], xi[inside]
-        if not idx.size:
-            return idx
-        np.copyto(g32[:S], grad, casting="same_kind")
-        rg = row_group[idx]
-        if idx.size >= _BATCHED_TEST2_SHARE * S:   # one batched pair of products
-            cb = np.matmul(g32[slot], V32)
-            np.abs(cb, out=cb)
-            cb *= s32[:, None, :]
-            b32 = np.matmul(cb, absV32T).reshape(-1, n3)[pos[idx]]
-        else:
-            b32 = np.empty((idx.size, n3), dtype=np.float32)
-            for j in np.unique(rg):
-                m = rg == j
-                b32[m] = (np.abs(g32[idx[m]] @ V32[j]) * s32[j]) @ absV32T[j]
-        bound = _safe_bound(b32, grad[idx], wq[rg], tol)
-        keep = np.all((bound <= xi) & (bound <= 1.0 - xi), axis=1)
-        return idx[keep]
-
-    for t in range(T):
-        hessian_products()
-        if t:
-            figures(t - 1)
-        grad = HX + Lin[t][None, :] + aE_e      # g_0 of this step, float64
-        g0[:S] = grad
-        Delta = np.matmul(g0[slot], Mk_dt).reshape(-1, n3)[valid]   # M_K g_0
-        r = np.sqrt(np.einsum("ij,ij->i", Delta, Delta))
-        ok = can_jump & (Xs.min(axis=1) >= r) & (Xs.max(axis=1) <= 1.0 - r)
-        more = np.flatnonzero(can_jump & ~ok & (r > 0.0))
-        if more.size:  # test 1b, from the jump alone; then test 2 for what is left
-            seg = _segment_test(Xs[more], Delta[more], r[more], rho[row_group[more]])
-            ok[more[seg]] = True
-            more = more[~seg]
-        if more.size:
-            ok[per_channel(more, grad)] = True
-        Xs[ok] -= Delta[ok]
-        n_jumps += ok
-        if not ok.all():
-            idx = np.flatnonzero(~ok)
-            Xc = np.ascontiguousarray(Xs[idx].T, dtype=dt)
-            Lt = (Lin[t][:, None] + e[:, None] * aE[idx][None, :]).astype(dt)
-            Xs[idx] = pc.iterate(Xc, Lt, K, idx).T
-    hessian_products()
-    figures(T - 1)
-    out = (PW, Jt, KK, Xs.copy(), n_jumps)
-    return out + ((Us, Ys) if record else ())

@@ -158,43 +158,77 @@ def test_grouped_float32_and_bad_workers(toy_sunny):
             run_batch(b.C, y_des, b.D, _grid(), workers=bad, **kw)
 
 
-def test_float32_test2_bound_covers_the_exact_bound(toy):
-    """Test 2's bound ``|V| (s |V^T g|)`` computed in float32 and raised by
-    ``_float32_margin`` is never below the float64 bound, even for gradients whose
-    eigen-components span eight decades (where float32 cancellation is worst); without the
-    margin it falls below on some channels (so the margin is needed), and with it the bound
-    stays within 1e-4 of the scale of ``|V| s |V|^T |g|`` (so it still lets steps jump)."""
-    H = _hessian(toy, (1.0, 0.01))
-    eta = 1.0 / np.linalg.eigvalsh(H).max()
-    V, s = loop._jump_parts(H, eta, 30)[:2]
-    rng = np.random.default_rng(7)
-    c = rng.choice([-1.0, 1.0], (400, H.shape[0])) * 10.0 ** rng.uniform(-8, 0, (400, H.shape[0]))
-    g = np.vstack([c @ V.T, rng.normal(size=(100, H.shape[0]))])
-    absV = np.abs(V)
-    exact = (np.abs(g @ V) * s) @ absV.T
-    V32, s32 = V.astype(np.float32), s.astype(np.float32)
-    b32 = (np.abs(g.astype(np.float32) @ V32) * s32) @ np.abs(V32).T
-    wq = absV @ (s * absV.sum(axis=0))
-    safe = loop._safe_bound(b32, g, np.broadcast_to(wq, g.shape), loop._float32_margin(H.shape[0]))
-    assert np.all(safe >= exact)
-    assert np.any(b32 < exact)
-    scale = (np.abs(g) @ absV) * s @ absV.T
-    assert np.max((safe - exact) / scale) < 1e-4
+def _days(b, n):
+    """n days of the room's daylight, each scaled differently (long runs of jumps, and
+    steps where a clip acts)."""
+    return np.concatenate([b.D * (1.0 + 0.3 * np.cos(d)) for d in range(n)])
 
 
-def test_test2_batched_and_per_group_agree(toy_sunny, monkeypatch):
-    """Test 2 over the whole slot table (one batched pair of products) and group by group
-    jump on exactly the same setting-steps, with the same results."""
+@pytest.mark.parametrize("window, period, block", [(64, 32, None), (1, 1, None), (4, 2, 1)])
+def test_windows_periods_and_blocks_do_not_change_results(toy_sunny, monkeypatch, window,
+                                                           period, block):
+    """Six days (144 steps): runs of jumps computed a window at a time in the eigenbasis
+    (up to 64 steps, or one step at a time), settings in the plain iterations tested every
+    step or every few, the eigenbasis linear terms in blocks as short as two windows. Every
+    setting equals its own run, the batch jumps only where ``run`` jumps (the clip-free
+    steps: all tests are sufficient), and it keeps most of those jumps."""
+    from lightloop.controller import eigen_sweep
     b = toy_sunny
     e, y_des = _args(b)
-    kw = dict(adjacency=b.adjacency_index, e=e, power_w=b.power_w, workers=1)
-    monkeypatch.setattr(loop, "_BATCHED_TEST2_SHARE", 0.0)
-    batched = run_batch(b.C, y_des, b.D, _grid(), **kw)
-    monkeypatch.setattr(loop, "_BATCHED_TEST2_SHARE", 2.0)
-    looped = run_batch(b.C, y_des, b.D, _grid(), **kw)
-    np.testing.assert_array_equal(batched.jumps, looped.jumps)
-    np.testing.assert_allclose(batched.u, looped.u, atol=1e-13)
-    assert 0 < batched.jumps.sum() < batched.jumps.size * b.n_times
+    D = _days(b, 6)
+    monkeypatch.setattr(eigen_sweep, "MAX_WINDOW", window)
+    monkeypatch.setattr(eigen_sweep, "MAX_PERIOD", period)
+    if block is not None:
+        monkeypatch.setattr(eigen_sweep, "_W_BLOCK_BYTES", block)
+    W = _grid()
+    bt = run_batch(b.C, y_des, D, W, adjacency=b.adjacency_index, e=e, power_w=b.power_w,
+                   workers=1)
+    run_jumps = 0
+    for s, w in enumerate(W):
+        tr = run(b.C, y_des, LinearPlant(b.C, D), len(D), adjacency=b.adjacency_index, e=e,
+                 weights=Weights(*w), power_w=b.power_w)
+        _assert_same(bt, s, tr)
+        assert bt.jumps[s] <= tr.jumps
+        run_jumps += tr.jumps
+    assert 0 < run_jumps < len(W) * len(D)
+    assert bt.jumps.sum() >= 0.6 * run_jumps
+
+
+@pytest.mark.parametrize("iterations, forced", [(1, False), (3, False), (30, True)])
+def test_kkt_from_the_converted_state_equals_run(toy_sunny, monkeypatch, iterations, forced):
+    """Where the ball does not show ``u - eta g`` inside the box, a jumped step's kkt comes
+    from the state converted back to ``u``. With one or three iterations a step the jumps
+    often end near a bound (their next iterate would clip); with thirty the conversion is
+    forced for every jumped step. Either way the figures equal run's."""
+    from lightloop.controller import eigen_sweep
+    if forced:
+        monkeypatch.setattr(eigen_sweep, "_kkt_free",
+                            lambda umin, umax, step: np.zeros_like(umin, bool))
+    b = toy_sunny
+    e, y_des = _args(b)
+    D = _days(b, 2)
+    W = _grid()
+    bt = run_batch(b.C, y_des, D, W, adjacency=b.adjacency_index, e=e, power_w=b.power_w,
+                   workers=1, iterations=iterations)
+    assert bt.jumps.sum() > 0
+    for s, w in enumerate(W):
+        tr = run(b.C, y_des, LinearPlant(b.C, D), len(D), adjacency=b.adjacency_index, e=e,
+                 weights=Weights(*w), power_w=b.power_w, iterations=iterations)
+        _assert_same(bt, s, tr)
+
+
+def test_products_row_by_row_equal_the_matrix_product():
+    """``eigen_sweep._times``: a group's few rows one by one (GEMV) and many as a matrix
+    product give each row times its group's operator."""
+    from lightloop.controller import eigen_sweep
+    rng = np.random.default_rng(3)
+    ops = rng.normal(size=(3, 6, 6))
+    rg = np.array([0, 0, 1, 2, 2, 2, 2, 2, 2, 2])   # 2, 1 and 7 rows
+    rows = rng.normal(size=(rg.size, 6))
+    for transpose in (False, True):
+        want = np.stack([r @ (ops[g].T if transpose else ops[g]) for r, g in zip(rows, rg)])
+        np.testing.assert_allclose(eigen_sweep._times(rows, rg, ops, transpose), want,
+                                   rtol=1e-13, atol=1e-13)
 
 
 def test_segment_test_only_passes_clip_free_steps(toy):
@@ -229,3 +263,26 @@ def test_segment_test_only_passes_clip_free_steps(toy):
     assert seg.sum() > 1.4 * ball.sum() and seg.sum() > 0.4 * inside.sum()  # 343, 533 of 1120
     end_inside = ((U - Delta).min(axis=1) >= 0.0) & ((U - Delta).max(axis=1) <= 1.0)
     assert np.any(end_inside & ~inside & ~seg)                 # the end point alone is not enough
+
+
+def test_laplacian_accumulate_equals_the_public_product():
+    """The plain iterations add ``lap @ Y`` into their gradient with SciPy's own CSR kernel
+    (``loop._lap_accumulate``): the same sums as the public product, on a random graph's
+    Laplacian, into contiguous and non-contiguous outputs."""
+    from scipy.sparse import csr_matrix
+    rng = np.random.default_rng(5)
+    A = np.triu((rng.random((30, 30)) < 0.15).astype(float), 1)
+    A = A + A.T
+    lap = csr_matrix(np.diag(A.sum(axis=1)) - A)
+    f = loop._lap_accumulate()
+    assert f is not None
+    Y = rng.normal(size=(30, 12))
+    out = rng.normal(size=(30, 12))
+    want = out + lap @ Y
+    f(lap, Y, out)
+    np.testing.assert_allclose(out, want, rtol=1e-14, atol=1e-14)
+    wide = rng.normal(size=(30, 24))
+    view = wide[:, ::2]                               # not contiguous: the public product
+    want = view + lap @ Y
+    f(lap, Y, view)
+    np.testing.assert_allclose(wide[:, ::2], want, rtol=1e-14, atol=1e-14)
