@@ -34,7 +34,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .core import regulariser_matrix
+from .core import kkt_residual, regulariser_matrix
+from .loop import _jump_parts, _PlainColumns, _segment_rho, _segment_test
 
 #: The longest window of speculated jumps (steps).
 MAX_WINDOW = 64
@@ -89,8 +90,6 @@ def grouped_part(rows, chunk_groups, gid, key_list, Q2, lapd, Lin, c0, C_hat, D,
                  e, adj, K, X0, pwv, record, dt):
     """The whole time loop for the settings ``rows`` (sorted by group) of the groups
     ``chunk_groups``; returns ``(power, J, kkt, u_final, jumps[, u, y])`` for them."""
-    from .loop import _jump_parts, _PlainColumns, _segment_rho, _segment_test
-
     T, m3 = D.shape
     n3 = Q2.shape[0]
     S = len(rows)
@@ -150,6 +149,10 @@ def grouped_part(rows, chunk_groups, gid, key_list, Q2, lapd, Lin, c0, C_hat, D,
         blk["t0"] = t
         blk["W"] = np.matmul(Lin[t:t + B][None], V)          # (G, B', n3)
 
+    def lin_cols(t, idx):
+        """The linear terms ``lin_t + aE e`` of the settings ``idx`` as columns (3N, n)."""
+        return Lin[t][:, None] + e[:, None] * aE[idx][None, :]
+
     def figures(t, pl, X, Lt):
         """J, kkt, power (and u, y) of step t for the settings ``pl`` whose end states are
         the columns of ``X`` (``Lt`` their linear terms ``lin_t + aE e``), from the Hessian
@@ -157,10 +160,8 @@ def grouped_part(rows, chunk_groups, gid, key_list, Q2, lapd, Lin, c0, C_hat, D,
         clip-free (``maybe``) for the one-step test."""
         HX = pc64.grad(X, None, pl, np.empty_like(X))
         g = HX + Lt
-        et = eta_r[pl][None, :]
         Jt[pl, t] = np.einsum("is,is->s", X, 0.5 * HX + Lt) + c0[t]
-        step = X - np.clip(X - et * g, 0.0, 1.0)
-        KK[pl, t] = np.sqrt(np.einsum("is,is->s", step, step)) / eta_r[pl]
+        KK[pl, t] = kkt_residual(X.T, g.T, eta_r[pl])
         PW[pl, t] = pwv @ X
         if record:
             Us[pl, t] = X.T
@@ -168,7 +169,7 @@ def grouped_part(rows, chunk_groups, gid, key_list, Q2, lapd, Lin, c0, C_hat, D,
         HXs[pl] = HX.T
         if t + 1 < T:   # iteration 1 of the next step: a clip there rules its jump out
             g += (Lin[t + 1] - Lin[t])[:, None]
-            v = X - et * g
+            v = X - eta_r[pl][None, :] * g
             maybe[pl] = (v.min(axis=0) >= 0.0) & (v.max(axis=0) <= 1.0)
 
     def window(t, idx, W):
@@ -227,10 +228,7 @@ def grouped_part(rows, chunk_groups, gid, key_list, Q2, lapd, Lin, c0, C_hat, D,
         bi, bj = np.nonzero(~free & (np.arange(W)[None, :] < L[:, None]))
         if bi.size:                                          # a clip acts on u - eta g
             g = _times(C1[bi, bj], gi[bi], V, True)
-            ub = U1[bi, bj]
-            eb = eta_r[idx[bi]]
-            step = ub - np.clip(ub - eb[:, None] * g, 0.0, 1.0)
-            cn[bi, bj] = np.sqrt(np.einsum("ij,ij->i", step, step)) / eb
+            cn[bi, bj] = kkt_residual(U1[bi, bj], g, eta_r[idx[bi]])
         KK[idx, steps] = cn
         if record:
             Us[idx, steps] = U1
@@ -288,7 +286,7 @@ def grouped_part(rows, chunk_groups, gid, key_list, Q2, lapd, Lin, c0, C_hat, D,
             running[j] = True
             win[j] = 2
             period[j] = 1
-            figures(t, j, np.ascontiguousarray(Xs[j].T), (Lin[t][:, None] + e[:, None] * aE[j]))
+            figures(t, j, np.ascontiguousarray(Xs[j].T), lin_cols(t, j))
         fail = idx[~ok]
         period[fail] = np.minimum(2 * period[fail], MAX_PERIOD)
 
@@ -313,7 +311,7 @@ def grouped_part(rows, chunk_groups, gid, key_list, Q2, lapd, Lin, c0, C_hat, D,
             step_test(t, idx)
         pl = np.flatnonzero(pos == t)           # the rest: the step's K plain iterations
         if pl.size:
-            Lt = Lin[t][:, None] + e[:, None] * aE[pl][None, :]
+            Lt = lin_cols(t, pl)
             Xc = pc.iterate(np.ascontiguousarray(Xs[pl].T, dtype=dt), Lt.astype(dt, copy=False),
                             K, pl).astype(float, copy=False)
             Xs[pl] = Xc.T

@@ -32,6 +32,7 @@ same readings (:func:`_run_general`).
 from __future__ import annotations
 
 import datetime as _dt
+import functools
 import math
 from dataclasses import dataclass, field
 from typing import NamedTuple, Protocol
@@ -708,6 +709,7 @@ def _sparse_if_sparse(lap):
     return csr_matrix(lap)
 
 
+@functools.lru_cache(maxsize=None)
 def _lap_accumulate():
     """``f(lap, Y, out)``: ``out += lap @ Y`` for a CSR ``lap`` and C-contiguous float64 ``Y``
     and ``out`` (2-D), or None. It is SciPy's own kernel for ``lap @ Y``
@@ -738,8 +740,6 @@ def _lap_accumulate():
         return None
 
 
-_LAP_ADD: list = []   # [f or None], found on first use (SciPy's sparse module loads then)
-
 
 class _PlainColumns:
     """The K plain iterations for many settings at once, states as columns of (3N, S)::
@@ -753,9 +753,7 @@ class _PlainColumns:
         self.n3 = Q2.shape[0]
         self.blocks = _channel_blocks(self.Q2)
         sparse_f64 = hasattr(self.lap, "indptr") and np.dtype(dt) == np.float64
-        if sparse_f64 and not _LAP_ADD:
-            _LAP_ADD.append(_lap_accumulate())
-        self.lap_add = _LAP_ADD[0] if sparse_f64 else None
+        self.lap_add = _lap_accumulate() if sparse_f64 else None   # found on first use
         self.wc_all = 2.0 * Wt[:, 0]                      # 2 aUc
         self.wb_all = 2.0 * Wt[:, 1] / 3.0 - 2.0 * Wt[:, 0]  # 2 aUb/3 - 2 aUc
         self.etas = etas
